@@ -1,0 +1,86 @@
+"""AgentConfig: paper defaults, validation that names the field and its range."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from torchagent.config import CONTROLLED_RATES, AgentConfig
+
+
+def test_defaults_are_the_design_table() -> None:
+    c = AgentConfig()
+    assert (c.weight_rate, c.weight_rate_min, c.weight_rate_max) == (0.1, 0.01, 0.2)
+    assert (c.add_edge_rate, c.add_node_rate) == (0.007, 0.003)
+    assert (c.tournament_entrants, c.tournament_winners) == (5, 2)
+    assert (c.k_d, c.k_i, c.beta_d, c.alpha_i) == (0.1, 0.1, 1.0, 1.1)
+    assert c.scenarios == 5 and c.progress_threshold == 0.8
+    # min(ceil(N / 10), 8): 200 -> 8, 30 -> 3, 11 -> 2
+    assert c.niche_count == 8
+    assert AgentConfig(population_size=30).niche_count == 3
+    assert AgentConfig(population_size=11).niche_count == 2
+    assert set(c.initial_rates()) == set(CONTROLLED_RATES)
+    assert c.rate_bounds()["memory"] == (0.01, 0.15)
+
+
+@pytest.mark.parametrize(
+    ("changes", "field"),
+    [
+        ({"population_size": 1}, "population_size"),
+        ({"weight_rate": -0.1}, "weight_rate"),
+        ({"add_node_rate": 1.5}, "add_node_rate"),
+        ({"add_edge_rate_min": 0.5}, "add_edge_rate_min"),
+        ({"tournament_ratio_min": 0.7}, "tournament_ratio_min"),
+        ({"tournament_winners": 5}, "tournament_winners"),
+        ({"beta_d": 0.5}, "beta_d"),
+        ({"k_d": -1.0}, "k_d"),
+        ({"weight_sigma": float("nan")}, "weight_sigma"),
+        ({"generations": 2.5}, "generations"),
+        ({"memory": 1}, "memory"),
+        ({"initial_topology": "full"}, "initial_topology"),
+        ({"progress_threshold": 0.0}, "progress_threshold"),
+    ],
+)
+def test_invalid_values_fail_naming_the_field(changes: dict[str, object], field: str) -> None:
+    with pytest.raises(ValueError, match=f"^{field}"):
+        AgentConfig(**changes)  # type: ignore[arg-type]
+
+
+def test_config_is_frozen_and_keyword_only() -> None:
+    c = AgentConfig()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        c.population_size = 3  # type: ignore[misc]
+    with pytest.raises(TypeError):
+        AgentConfig(100)  # type: ignore[misc]
+
+
+def test_replace_and_dict_round_trip() -> None:
+    c = AgentConfig().replace(population_size=50, memory=False)
+    assert c.population_size == 50 and not c.memory
+    assert AgentConfig.from_dict(c.to_dict()) == c
+    with pytest.raises(ValueError, match="unknown AgentConfig field"):
+        AgentConfig.from_dict({"pop_size": 3})
+    with pytest.raises(ValueError, match="unknown AgentConfig field"):
+        c.replace(nope=1)
+
+
+def test_every_field_is_documented() -> None:
+    import ast
+    import inspect
+
+    import torchagent.config as mod
+
+    tree = ast.parse(inspect.getsource(mod))
+    cls = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "AgentConfig")
+    documented = set()
+    body = cls.body
+    for stmt, nxt in zip(body, body[1:], strict=False):
+        if (
+            isinstance(stmt, ast.AnnAssign)
+            and isinstance(nxt, ast.Expr)
+            and isinstance(nxt.value, ast.Constant)
+            and isinstance(stmt.target, ast.Name)
+        ):
+            documented.add(stmt.target.id)
+    assert documented == {f.name for f in dataclasses.fields(AgentConfig)}

@@ -1,0 +1,256 @@
+"""AgentConfig: every hyperparameter of AGENT in one frozen, keyword-only dataclass.
+
+Defaults follow the paper where it says and the authors' MATLAB release where it is silent
+(DESIGN.md, "Defaults"). Each field's docstring gives its meaning, range and the paper's
+symbol. Run settings (seed, log directory, device, workers) are not part of it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any, Literal, get_args, get_type_hints
+
+Topology = Literal["agent", "minimal"]
+ControlledRate = Literal["weight", "add_edge", "add_node", "activation", "memory"]
+CONTROLLED_RATES: tuple[str, ...] = get_args(ControlledRate)
+"""The mutation rates driven by the controller of Eq. 11 (removal rates follow additions)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class AgentConfig:
+    """Every AGENT hyperparameter, validated at construction.
+
+    Raises:
+        ValueError: naming the field and its allowed range, for any invalid value.
+    """
+
+    # ----------------------------------------------------------------- population
+    population_size: int = 200
+    """N, the number of genomes; >= 2 (paper Table I uses 100-200)."""
+    generations: int = 50
+    """t_max, the planned number of generations (sets the decay of Eq. 7); >= 1."""
+    initial_topology: Topology = "agent"
+    """'agent': random hidden nodes with mean sqrt(n_I) n_O (II.B); 'minimal': none (NEAT)."""
+    memory: bool = True
+    """Whether nodes may have memory M in {1, 2} (Eq. 2); False is the memory-off ablation."""
+    pruning: bool = True
+    """Whether edges and nodes may be removed (II.F); False is the pruning-off ablation."""
+
+    # ------------------------------------------------------------------ mutation
+    weight_rate: float = 0.1
+    """mu_w, probability per edge of a Gaussian weight mutation (Eq. 4); in [0, 1]."""
+    weight_rate_min: float = 0.01
+    """Lower clamp of weight_rate under the controller of Eq. 11."""
+    weight_rate_max: float = 0.2
+    """Upper clamp of weight_rate under the controller of Eq. 11."""
+    weight_sigma: float = 0.2
+    """sigma_w, standard deviation of the weight mutation (Eq. 4); >= 0."""
+    add_edge_rate: float = 0.007
+    """Probability per ordered node pair of adding an edge; in [0, 1]."""
+    add_edge_rate_min: float = 0.005
+    """Lower clamp of add_edge_rate."""
+    add_edge_rate_max: float = 0.1
+    """Upper clamp of add_edge_rate."""
+    add_node_rate: float = 0.003
+    """Probability per edge of splitting it with a new hidden node; in [0, 1]."""
+    add_node_rate_min: float = 0.002
+    """Lower clamp of add_node_rate."""
+    add_node_rate_max: float = 0.05
+    """Upper clamp of add_node_rate."""
+    removal_factor: float = 0.8
+    """Removal rates as a fraction of the matching addition rates (II.F: 80%); in [0, 1]."""
+    activation_rate: float = 0.01
+    """Probability per non-input node of redrawing its activation (uniform over Eq. 1)."""
+    activation_rate_min: float = 0.01
+    """Lower clamp of activation_rate."""
+    activation_rate_max: float = 0.15
+    """Upper clamp of activation_rate."""
+    memory_rate: float = 0.01
+    """Probability per non-input node of redrawing its memory (0.5 / 0.25 / 0.25)."""
+    memory_rate_min: float = 0.01
+    """Lower clamp of memory_rate."""
+    memory_rate_max: float = 0.15
+    """Upper clamp of memory_rate."""
+    crossover_rate: float = 0.85
+    """Probability that a child is a crossover of its two parents (else a copy of the
+    first); in [0, 1]."""
+
+    # ------------------------------------------------------------ speciation, elites
+    max_niches: int = 8
+    """Upper bound on the number of niches; the count is min(ceil(N / niche_divisor),
+    max_niches) (II.C); >= 1."""
+    niche_divisor: int = 10
+    """N per niche in the niche count min(ceil(N / 10), 8) (II.C); >= 1."""
+    min_niche_size: int = 2
+    """Smallest offspring count a non-empty niche keeps when sizes are adjusted; >= 1."""
+    elite_fraction: float = 0.05
+    """Elites per niche: ceil(elite_fraction x niche size), plus the population's best;
+    in [0, 1)."""
+    alpha_p: float = 0.5
+    """alpha_P, weight of node-type counts in the distance of Eq. 5; >= 0."""
+    alpha_e: float = 0.5
+    """alpha_E, weight of edge-type counts in the distance of Eq. 5; >= 0."""
+
+    # ---------------------------------------------------------------- selection
+    tournament_entrants: int = 5
+    """N_T, initial number of genomes per tournament (II.D); >= 2."""
+    tournament_winners: int = 2
+    """N_W, initial number of winners per tournament; 1 <= N_W < N_T."""
+    tournament_ratio_min: float = 0.1
+    """Lower clamp of N_W / N_T under the controller of Eq. 9; in (0, 1)."""
+    tournament_ratio_max: float = 0.6
+    """Upper clamp of N_W / N_T under the controller of Eq. 9; in (0, 1)."""
+    max_tournament_entrants: int = 10
+    """Largest N_T the ratio of Eq. 9 may be realised with; >= tournament_entrants."""
+
+    # -------------------------------------------------------------- controllers
+    k_d: float = 0.1
+    """K_D, gain of the diversity controller (Eq. 9); >= 0, 0 switches it off."""
+    beta_d: float = 1.0
+    """beta_D, slowness of the desired-diversity decay (Eq. 7); >= 1."""
+    normalise_diversity: bool = True
+    """Divide D_t - D_d,t by D_0 in Eq. 9 (default). The literal form (False) moves the
+    ratio by exp(-K_D x hundreds) at N = 200 and pins it to a bound in one generation."""
+    k_i: float = 0.1
+    """K_I, gain of the mutation-rate controller (Eq. 11); >= 0, 0 switches it off."""
+    alpha_i: float = 1.1
+    """alpha_I, scale of fitness differences in the improvement metric (Eq. 10); > 0."""
+
+    # --------------------------------------------------------------- evaluation
+    scenarios: int = 5
+    """N_s, scenarios (episodes with fixed seeds) per evaluation (IV.A.1); >= 1."""
+    progressive: bool = True
+    """Progressive evaluation (Eq. 13): a genome goes on to the next scenario only if it
+    did well enough on this one; False plays every scenario."""
+    progress_threshold: float = 0.8
+    """The fraction of the best reward F*_j a genome must reach to go on (Eq. 13); its
+    inverse (1.25) applies when F*_j < 0; in (0, 1]."""
+
+    # ----------------------------------------------------------------- checking
+    def __post_init__(self) -> None:
+        hints = get_type_hints(type(self))
+        for f in fields(self):
+            _check_type(f.name, getattr(self, f.name), hints[f.name])
+        _at_least(self, "population_size", 2)
+        _at_least(self, "generations", 1)
+        for name in ("weight", "add_edge", "add_node", "activation", "memory"):
+            lo_name, hi_name = f"{name}_rate_min", f"{name}_rate_max"
+            for n in (f"{name}_rate", lo_name, hi_name):
+                _in_range(self, n, 0.0, 1.0)
+            if getattr(self, lo_name) > getattr(self, hi_name):
+                raise ValueError(
+                    f"{lo_name} ({getattr(self, lo_name)}) must not exceed "
+                    f"{hi_name} ({getattr(self, hi_name)})"
+                )
+        _at_least(self, "weight_sigma", 0.0)
+        _in_range(self, "removal_factor", 0.0, 1.0)
+        _in_range(self, "crossover_rate", 0.0, 1.0)
+        _at_least(self, "max_niches", 1)
+        _at_least(self, "niche_divisor", 1)
+        _at_least(self, "min_niche_size", 1)
+        if not 0.0 <= self.elite_fraction < 1.0:
+            raise ValueError(f"elite_fraction must be in [0, 1), got {self.elite_fraction}")
+        _at_least(self, "alpha_p", 0.0)
+        _at_least(self, "alpha_e", 0.0)
+        _at_least(self, "tournament_entrants", 2)
+        if not 1 <= self.tournament_winners < self.tournament_entrants:
+            raise ValueError(
+                "tournament_winners must be in [1, tournament_entrants - 1] = "
+                f"[1, {self.tournament_entrants - 1}], got {self.tournament_winners}"
+            )
+        for n in ("tournament_ratio_min", "tournament_ratio_max"):
+            v = getattr(self, n)
+            if not 0.0 < v < 1.0:
+                raise ValueError(f"{n} must be in (0, 1), got {v}")
+        if self.tournament_ratio_min > self.tournament_ratio_max:
+            raise ValueError(
+                f"tournament_ratio_min ({self.tournament_ratio_min}) must not exceed "
+                f"tournament_ratio_max ({self.tournament_ratio_max})"
+            )
+        _at_least(self, "max_tournament_entrants", self.tournament_entrants)
+        _at_least(self, "k_d", 0.0)
+        _at_least(self, "beta_d", 1.0)
+        _at_least(self, "k_i", 0.0)
+        if not self.alpha_i > 0.0:
+            raise ValueError(f"alpha_i must be > 0, got {self.alpha_i}")
+        _at_least(self, "scenarios", 1)
+        if not 0.0 < self.progress_threshold <= 1.0:
+            raise ValueError(f"progress_threshold must be in (0, 1], got {self.progress_threshold}")
+
+    # ------------------------------------------------------------------- helpers
+    @property
+    def niche_count(self) -> int:
+        """min(ceil(N / niche_divisor), max_niches) (II.C)."""
+        return min(math.ceil(self.population_size / self.niche_divisor), self.max_niches)
+
+    def rate_bounds(self) -> dict[str, tuple[float, float]]:
+        """The clamp interval of every controlled mutation rate."""
+        return {
+            n: (getattr(self, f"{n}_rate_min"), getattr(self, f"{n}_rate_max"))
+            for n in CONTROLLED_RATES
+        }
+
+    def initial_rates(self) -> dict[str, float]:
+        """mu_0 of every controlled mutation rate."""
+        return {n: getattr(self, f"{n}_rate") for n in CONTROLLED_RATES}
+
+    def replace(self, **changes: Any) -> AgentConfig:
+        """A copy with some fields changed (validated again).
+
+        Raises:
+            ValueError: an unknown field name or an invalid value.
+        """
+        unknown = sorted(set(changes) - {f.name for f in fields(self)})
+        if unknown:
+            raise ValueError(f"unknown AgentConfig field(s): {', '.join(unknown)}")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> AgentConfig:
+        """A config from a mapping of field values (e.g. parsed TOML).
+
+        Raises:
+            ValueError: an unknown field name or an invalid value.
+        """
+        unknown = sorted(set(data) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ValueError(f"unknown AgentConfig field(s): {', '.join(unknown)}")
+        return cls(**dict(data))
+
+
+def _check_type(name: str, value: Any, hint: Any) -> None:
+    args = get_args(hint)
+    if args and all(isinstance(a, str) for a in args):  # a Literal of strings
+        if value not in args:
+            raise ValueError(f"{name} must be one of {', '.join(map(repr, args))}, got {value!r}")
+        return
+    if hint is bool:
+        ok = isinstance(value, bool)
+    elif hint is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif hint is float:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        ok = ok and math.isfinite(value)
+    else:  # pragma: no cover - every field has one of the types above
+        ok = True
+    if not ok:
+        what = {bool: "a bool (true/false)", int: "an integer", float: "a finite number"}[hint]
+        raise ValueError(f"{name} must be {what}, got {value!r}")
+
+
+def _at_least(cfg: AgentConfig, name: str, low: float) -> None:
+    value = getattr(cfg, name)
+    if value < low:
+        raise ValueError(f"{name} must be >= {low}, got {value}")
+
+
+def _in_range(cfg: AgentConfig, name: str, low: float, high: float) -> None:
+    value = getattr(cfg, name)
+    if not low <= value <= high:
+        raise ValueError(f"{name} must be in [{low}, {high}], got {value}")
