@@ -1,0 +1,787 @@
+"""Mutation, crossover and initialization of AGENT genomes (paper sections II.B, II.E, II.F).
+
+Every operator is a pure function: it takes genomes, an explicit ``np.random.Generator`` and,
+where it makes structure, the run's :class:`~torchagent.innovation.InnovationRegistry`, and
+returns a new genome (or the same genome object when nothing fired). Inputs are never
+changed; unchanged node and edge genes are shared between parent and child, which is safe
+because genes are frozen and is what keeps an operator at a few microseconds.
+
+Rates apply per element, as the paper's "for a given node/edge ... only if r <= mu_t" says:
+per edge for weights, edge removal and node addition, per ordered node pair for edge
+addition, per hidden node for node removal, per non-input node for activation and memory.
+Each operator draws the number of elements hit with one binomial draw and then that many
+distinct elements uniformly, which is the same distribution as one Bernoulli draw per
+element but costs one draw when, as usual, nothing fires.
+
+An operation that would break an invariant of :meth:`Genome.validate` (a duplicate edge, a
+cycle, a floating hidden node, an output left without input) is skipped; the others of the
+same call still apply. Operators do not re-validate their inputs: they expect valid genomes
+with nodes and edges in increasing id and innovation order (as :meth:`Genome.build`, the file
+loader and every operator make them) and keep them so.
+
+Determinism: for the same inputs and the same generator state an operator returns the same
+genome and leaves the registry and the generator in the same state; it only iterates over
+sorted ids and over the random draws.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from itertools import product
+from typing import Literal
+
+import numpy as np
+
+from torchagent.genome import ACTIVATIONS, Activation, EdgeGene, Genome, NodeGene
+from torchagent.graph import reaches
+from torchagent.innovation import InnovationRegistry
+
+Topology = Literal["agent", "minimal"]
+TOPOLOGIES: tuple[str, ...] = ("agent", "minimal")
+
+MEMORY_PROBABILITIES: tuple[float, float, float] = (0.5, 0.25, 0.25)
+"""Probabilities of M = 0, 1, 2 whenever a memory type is drawn (section II.F)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class MutationRates:
+    """Per-element mutation rates mu_t (section II.F); defaults from the authors' MATLAB
+    release, removal rates at 0.8 x the matching addition rates as the paper says.
+
+    Raises:
+        ValueError: a rate is not a number in [0, 1] (the message names the field).
+    """
+
+    weight: float = 0.1
+    """Probability that an edge's weight gets Gaussian noise (Eq. 4); per edge."""
+    add_edge: float = 0.007
+    """Probability that a new edge is tried between an ordered node pair; per node pair."""
+    add_node: float = 0.003
+    """Probability that an edge is split by a new hidden node; per edge."""
+    remove_edge: float = 0.0056
+    """Probability that an edge is removed (0.8 x add_edge); per edge."""
+    remove_node: float = 0.0024
+    """Probability that a hidden node is removed (0.8 x add_node); per hidden node."""
+    activation: float = 0.01
+    """Probability that a node's activation is redrawn; per non-input node."""
+    memory: float = 0.01
+    """Probability that a node's memory type is redrawn; per non-input node."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            _check_rate(getattr(self, f.name), f"MutationRates.{f.name}")
+
+
+# --------------------------------------------------------------------------- helpers
+def _check_rate(rate: float, name: str = "rate") -> None:
+    try:
+        ok = 0.0 <= rate <= 1.0  # False for NaN
+    except TypeError:
+        ok = False
+    if not ok:
+        raise ValueError(f"{name} must be a number in [0, 1], got {rate!r}")
+
+
+def _check_sigma(sigma: float, name: str = "sigma") -> None:
+    try:
+        ok = 0.0 <= sigma < math.inf
+    except TypeError:
+        ok = False
+    if not ok:
+        raise ValueError(f"{name} must be a finite number >= 0, got {sigma!r}")
+
+
+def _check_sizes(n_inputs: int, n_outputs: int, registry: InnovationRegistry) -> None:
+    for name, value in (("n_inputs", n_inputs), ("n_outputs", n_outputs)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    if registry.n_inputs != n_inputs or registry.n_outputs != n_outputs:
+        raise ValueError(
+            f"registry is for {registry.n_inputs} inputs and {registry.n_outputs} outputs, "
+            f"not {n_inputs} and {n_outputs}"
+        )
+
+
+def _check_registry(genome: Genome, registry: InnovationRegistry) -> None:
+    # Numbers of a registry for other sizes would mean other nodes: refuse, not misalign.
+    if registry.n_inputs != genome.n_inputs or registry.n_outputs != genome.n_outputs:
+        raise ValueError(
+            f"registry is for {registry.n_inputs} inputs and {registry.n_outputs} outputs, "
+            f"the genome has {genome.n_inputs} and {genome.n_outputs}"
+        )
+
+
+def _check_topology(topology: str) -> None:
+    if topology not in TOPOLOGIES:
+        raise ValueError(f"topology must be one of {', '.join(TOPOLOGIES)}, got {topology!r}")
+
+
+def _pick(rng: np.random.Generator, n: int, rate: float) -> list[int]:
+    """Distinct indices of ``range(n)``, each one in with probability ``rate``
+    independently, in random order.
+
+    A binomial count followed by a uniform sample of that many distinct indices has exactly
+    the distribution of ``n`` Bernoulli draws, and costs a single draw when nothing fires.
+    """
+    if n <= 0 or rate <= 0.0:
+        return []
+    k = int(rng.binomial(n, rate))
+    if k == 0:
+        return []
+    if k == 1:
+        return [int(rng.integers(n))]
+    if k * k <= n:
+        # Rejecting a whole tuple with a repeat leaves a uniform sample without replacement;
+        # with k^2 <= n a tuple is accepted with probability >= exp(-1/2).
+        while True:
+            idx: list[int] = rng.integers(n, size=k).tolist()
+            if len(set(idx)) == k:
+                return idx
+    perm: list[int] = rng.permutation(n)[:k].tolist()
+    return perm
+
+
+def _activation(u: float) -> Activation:
+    """The activation for a uniform draw ``u`` in [0, 1): uniform over the three (II.F)."""
+    return ACTIVATIONS[min(int(u * 3.0), 2)]
+
+
+def _memory(u: float) -> int:
+    """The memory type for a uniform draw ``u`` in [0, 1): 0, 1, 2 with probabilities
+    0.5, 0.25, 0.25 (section II.F)."""
+    return 0 if u < 0.5 else (1 if u < 0.75 else 2)
+
+
+def _sorted_edges(d: dict[int, EdgeGene]) -> dict[int, EdgeGene]:
+    return {k: d[k] for k in sorted(d)}
+
+
+def _sorted_nodes(d: dict[int, NodeGene]) -> dict[int, NodeGene]:
+    return {k: d[k] for k in sorted(d)}
+
+
+# -------------------------------------------------------------------------- mutation
+def mutate_weights(genome: Genome, rate: float, sigma: float, rng: np.random.Generator) -> Genome:
+    """Gaussian weight mutation, Eq. 4: ``w <- w + r``, ``r ~ N(0, sigma^2)``, per edge with
+    probability ``rate``.
+
+    Args:
+        genome: the parent.
+        rate: per-edge probability, in [0, 1].
+        sigma: standard deviation sigma_w of the added noise, >= 0 (paper default 0.2).
+        rng: the random generator.
+
+    Returns:
+        The mutated genome, or ``genome`` itself when no edge was hit.
+
+    Raises:
+        ValueError: ``rate`` outside [0, 1] or ``sigma`` negative or not finite.
+    """
+    _check_rate(rate)
+    _check_sigma(sigma)
+    picks = _pick(rng, len(genome.edges), rate)
+    if not picks:
+        return genome
+    deltas: list[float] = rng.normal(0.0, sigma, len(picks)).tolist()
+    old = list(genome.edges.values())
+    edges = dict(genome.edges)
+    for p, d in zip(picks, deltas, strict=True):
+        e = old[p]
+        edges[e.innovation] = EdgeGene(e.source, e.target, e.weight + d, e.innovation)
+    return Genome(genome.n_inputs, genome.n_outputs, genome.nodes, edges)
+
+
+def add_edges(
+    genome: Genome, rate: float, registry: InnovationRegistry, rng: np.random.Generator
+) -> Genome:
+    """Edge addition (section II.F): per ordered node pair with probability ``rate``.
+
+    The candidate pairs are every ``source -> target`` with the source not an output, the
+    target not an input or the bias, and ``source != target``. The hit pairs are applied in
+    the random order they were drawn (so neither of two conflicting pairs is favoured), each
+    skipped if the edge already exists or would close a cycle. A new edge gets a weight
+    from U[-1, 1] and the run's innovation number for its pair.
+
+    Args:
+        genome: the parent.
+        rate: per-pair probability, in [0, 1].
+        registry: the run's innovation registry (new pairs are registered in it).
+        rng: the random generator.
+
+    Returns:
+        The mutated genome, or ``genome`` itself when no edge was added.
+
+    Raises:
+        ValueError: ``rate`` outside [0, 1] or a registry for other sizes.
+    """
+    _check_rate(rate)
+    _check_registry(genome, registry)
+    n_src_fixed = genome.n_inputs + 1  # inputs and bias: sources only
+    n_out = genome.n_outputs
+    n_tgt = len(genome.nodes) - n_src_fixed  # outputs and hidden nodes
+    n_hidden = n_tgt - n_out
+    n_fixed_pairs = n_src_fixed * n_tgt
+    # Hidden sources have one target fewer: themselves.
+    picks = _pick(rng, n_fixed_pairs + n_hidden * (n_tgt - 1), rate)
+    if not picks:
+        return genome
+    weights: list[float] = rng.uniform(-1.0, 1.0, len(picks)).tolist()
+    targets = list(genome.nodes)[n_src_fixed:]  # sorted ids: outputs, then hidden nodes
+    first_hidden = genome.first_hidden_id
+    edges = dict(genome.edges)
+    pairs = {(e.source, e.target) for e in edges.values()}
+    adj: dict[int, list[int]] | None = None
+    top = max(genome.edges, default=-1)
+    in_order = True
+    added = False
+    for p, w in zip(picks, weights, strict=True):
+        if p < n_fixed_pairs:
+            s, t = p // n_tgt, targets[p % n_tgt]  # fixed ids are 0..n_inputs
+        else:
+            row, col = divmod(p - n_fixed_pairs, n_tgt - 1)
+            if col >= n_out + row:  # skip the hidden source's own column
+                col += 1
+            s, t = targets[n_out + row], targets[col]
+        if (s, t) in pairs:
+            continue
+        # Only hidden -> hidden can close a cycle: nothing reaches an input or the bias,
+        # and an output reaches nothing.
+        if s >= first_hidden and t >= first_hidden:
+            if adj is None:
+                adj = {}
+                for e in edges.values():
+                    adj.setdefault(e.source, []).append(e.target)
+            if reaches(adj, t, s):
+                continue
+        innov = registry.edge(s, t)
+        if innov in edges:  # the number is another edge's in a genome the registry never saw
+            continue
+        edges[innov] = EdgeGene(s, t, w, innov)
+        pairs.add((s, t))
+        if adj is not None:
+            adj.setdefault(s, []).append(t)
+        added = True
+        if innov > top:
+            top = innov
+        else:
+            in_order = False
+    if not added:
+        return genome
+    return Genome(
+        genome.n_inputs, genome.n_outputs, genome.nodes, edges if in_order else _sorted_edges(edges)
+    )
+
+
+def remove_edges(genome: Genome, rate: float, rng: np.random.Generator) -> Genome:
+    """Edge removal (section II.F): per edge with probability ``rate``.
+
+    The hit edges are removed in the random order they were drawn, each skipped if it is
+    the last incoming edge of its target (a hidden node would float, an output would lose
+    all input) or the last outgoing edge of a hidden source (it would float).
+
+    Args:
+        genome: the parent.
+        rate: per-edge probability, in [0, 1] (paper: 0.8 x the add-edge rate).
+        rng: the random generator.
+
+    Returns:
+        The mutated genome, or ``genome`` itself when no edge was removed.
+
+    Raises:
+        ValueError: ``rate`` outside [0, 1].
+    """
+    _check_rate(rate)
+    picks = _pick(rng, len(genome.edges), rate)
+    if not picks:
+        return genome
+    old = list(genome.edges.values())
+    indeg: dict[int, int] = {}
+    outdeg: dict[int, int] = {}
+    for e in old:
+        indeg[e.target] = indeg.get(e.target, 0) + 1
+        outdeg[e.source] = outdeg.get(e.source, 0) + 1
+    first_hidden = genome.first_hidden_id
+    edges = dict(genome.edges)
+    for p in picks:
+        e = old[p]
+        if indeg[e.target] <= 1 or (e.source >= first_hidden and outdeg[e.source] <= 1):
+            continue
+        del edges[e.innovation]
+        indeg[e.target] -= 1
+        outdeg[e.source] -= 1
+    if len(edges) == len(old):
+        return genome
+    return Genome(genome.n_inputs, genome.n_outputs, genome.nodes, edges)
+
+
+def add_nodes(
+    genome: Genome,
+    rate: float,
+    registry: InnovationRegistry,
+    rng: np.random.Generator,
+    *,
+    memory: bool = True,
+) -> Genome:
+    """Node addition (section II.F): per edge with probability ``rate``, split it.
+
+    The edge ``i -> j`` is replaced by a hidden node ``k`` and the edges ``i -> k`` and
+    ``k -> j``, with new innovation numbers and weights from U[-1, 1] (the paper draws both,
+    unlike NEAT's 1 and old weight). ``k`` is the run's id for that split
+    (:meth:`InnovationRegistry.split`), its activation is uniform over the three and its
+    memory type 0, 1, 2 with probabilities 0.5, 0.25, 0.25. Hit edges are split in
+    innovation order. Splitting never makes a duplicate edge, a cycle or a floating node.
+
+    Args:
+        genome: the parent.
+        rate: per-edge probability, in [0, 1].
+        registry: the run's innovation registry.
+        rng: the random generator.
+        memory: False for the memory-off ablation (section IV.F): new nodes get M = 0.
+
+    Returns:
+        The mutated genome, or ``genome`` itself when no edge was split.
+
+    Raises:
+        ValueError: ``rate`` outside [0, 1] or a registry for other sizes.
+    """
+    _check_rate(rate)
+    _check_registry(genome, registry)
+    picks = _pick(rng, len(genome.edges), rate)
+    if not picks:
+        return genome
+    picks.sort()
+    draws: list[list[float]] = rng.random((len(picks), 4)).tolist()
+    old = list(genome.edges.values())
+    nodes = dict(genome.nodes)
+    edges = dict(genome.edges)
+    top_node = max(genome.nodes)
+    top_edge = max(genome.edges)
+    nodes_in_order = edges_in_order = True
+    added = False
+    for p, (u_act, u_mem, u_w1, u_w2) in zip(picks, draws, strict=True):
+        e = old[p]
+        k = registry.split(e.source, e.target, nodes)
+        a = registry.edge(e.source, k)
+        b = registry.edge(k, e.target)
+        if a in edges or b in edges:  # numbers of another edge in a genome never observed
+            continue
+        del edges[e.innovation]
+        nodes[k] = NodeGene(k, "hidden", _activation(u_act), _memory(u_mem) if memory else 0)
+        edges[a] = EdgeGene(e.source, k, 2.0 * u_w1 - 1.0, a)
+        edges[b] = EdgeGene(k, e.target, 2.0 * u_w2 - 1.0, b)
+        added = True
+        if k > top_node:
+            top_node = k
+        else:
+            nodes_in_order = False
+        for innov in (a, b):
+            if innov > top_edge:
+                top_edge = innov
+            else:
+                edges_in_order = False
+    if not added:
+        return genome
+    return Genome(
+        genome.n_inputs,
+        genome.n_outputs,
+        nodes if nodes_in_order else _sorted_nodes(nodes),
+        edges if edges_in_order else _sorted_edges(edges),
+    )
+
+
+def remove_nodes(
+    genome: Genome, rate: float, registry: InnovationRegistry, rng: np.random.Generator
+) -> Genome:
+    """Node removal (section II.F): per hidden node with probability ``rate``.
+
+    The node and its edges are deleted and every upstream node (a source of one of its
+    incoming edges) is connected to every downstream node (a target of one of its outgoing
+    edges) by a new edge with a weight from U[-1, 1]; a pair that already has an edge keeps
+    it as it is. Hit nodes are removed in the random order they were drawn.
+
+    Args:
+        genome: the parent.
+        rate: per-hidden-node probability, in [0, 1] (paper: 0.8 x the add-node rate).
+        registry: the run's innovation registry.
+        rng: the random generator.
+
+    Returns:
+        The mutated genome, or ``genome`` itself when no node was removed.
+
+    Raises:
+        ValueError: ``rate`` outside [0, 1] or a registry for other sizes.
+    """
+    _check_rate(rate)
+    _check_registry(genome, registry)
+    picks = _pick(rng, genome.num_hidden, rate)
+    if not picks:
+        return genome
+    hidden = list(genome.nodes)[genome.first_hidden_id :]
+    nodes = dict(genome.nodes)
+    edges = dict(genome.edges)
+    top = max(genome.edges, default=-1)
+    in_order = True
+    removed = False
+    for p in picks:
+        h = hidden[p]
+        ups = sorted({e.source for e in edges.values() if e.target == h})
+        downs = sorted({e.target for e in edges.values() if e.source == h})
+        pairs = {(e.source, e.target) for e in edges.values()}
+        weights: list[float] = rng.uniform(-1.0, 1.0, len(ups) * len(downs)).tolist()
+        # No new edge u -> d can close a cycle: u -> h -> d is a path of the acyclic graph,
+        # so d does not reach u; and any path through new edges maps to a path through h
+        # in the graph before the removal, so a cycle now would have been a cycle then.
+        # Every upstream node keeps an outgoing edge and every downstream node an incoming
+        # one (h had both), so nothing floats either.
+        new: list[EdgeGene] = []
+        for (u, d), w in zip(product(ups, downs), weights, strict=True):
+            if (u, d) in pairs:
+                continue
+            innov = registry.edge(u, d)
+            if innov in edges:  # another edge's number in a genome never observed
+                break
+            new.append(EdgeGene(u, d, w, innov))
+        else:
+            for innov in [i for i, e in edges.items() if e.source == h or e.target == h]:
+                del edges[innov]
+            del nodes[h]
+            removed = True
+            for e in new:
+                edges[e.innovation] = e
+                if e.innovation > top:
+                    top = e.innovation
+                else:
+                    in_order = False
+    if not removed:
+        return genome
+    return Genome(
+        genome.n_inputs, genome.n_outputs, nodes, edges if in_order else _sorted_edges(edges)
+    )
+
+
+def mutate_activations(genome: Genome, rate: float, rng: np.random.Generator) -> Genome:
+    """Activation mutation (section II.F): per non-input node (outputs and hidden nodes)
+    with probability ``rate``, the activation is redrawn uniformly over the three of Eq. 1
+    (it may come out the same).
+
+    Args:
+        genome: the parent.
+        rate: per-node probability, in [0, 1].
+        rng: the random generator.
+
+    Returns:
+        The mutated genome, or ``genome`` itself when no activation changed.
+
+    Raises:
+        ValueError: ``rate`` outside [0, 1].
+    """
+    _check_rate(rate)
+    first = genome.n_inputs + 1
+    picks = _pick(rng, len(genome.nodes) - first, rate)
+    if not picks:
+        return genome
+    ids = list(genome.nodes)[first:]
+    values: list[float] = rng.random(len(picks)).tolist()
+    nodes: dict[int, NodeGene] | None = None
+    for p, u in zip(picks, values, strict=True):
+        node = genome.nodes[ids[p]]
+        act = _activation(u)
+        if act is node.activation:
+            continue
+        if nodes is None:
+            nodes = dict(genome.nodes)
+        nodes[node.id] = NodeGene(node.id, node.kind, act, node.memory)
+    if nodes is None:
+        return genome
+    return Genome(genome.n_inputs, genome.n_outputs, nodes, genome.edges)
+
+
+def mutate_memory(genome: Genome, rate: float, rng: np.random.Generator) -> Genome:
+    """Memory mutation (section II.F): per non-input node (outputs and hidden nodes) with
+    probability ``rate``, the memory type M of Eq. 2 is redrawn, 0, 1, 2 with probabilities
+    0.5, 0.25, 0.25 (it may come out the same).
+
+    Args:
+        genome: the parent.
+        rate: per-node probability, in [0, 1].
+        rng: the random generator.
+
+    Returns:
+        The mutated genome, or ``genome`` itself when no memory type changed.
+
+    Raises:
+        ValueError: ``rate`` outside [0, 1].
+    """
+    _check_rate(rate)
+    first = genome.n_inputs + 1
+    picks = _pick(rng, len(genome.nodes) - first, rate)
+    if not picks:
+        return genome
+    ids = list(genome.nodes)[first:]
+    values: list[float] = rng.random(len(picks)).tolist()
+    nodes: dict[int, NodeGene] | None = None
+    for p, u in zip(picks, values, strict=True):
+        node = genome.nodes[ids[p]]
+        mem = _memory(u)
+        if mem == node.memory:
+            continue
+        if nodes is None:
+            nodes = dict(genome.nodes)
+        nodes[node.id] = NodeGene(node.id, node.kind, node.activation, mem)
+    if nodes is None:
+        return genome
+    return Genome(genome.n_inputs, genome.n_outputs, nodes, genome.edges)
+
+
+def mutate(
+    genome: Genome,
+    rates: MutationRates,
+    sigma: float,
+    registry: InnovationRegistry,
+    rng: np.random.Generator,
+    *,
+    memory: bool = True,
+    removal: bool = True,
+) -> Genome:
+    """Every mutation of section II.F, each at its own per-element rate, in this order:
+
+    1. :func:`mutate_weights` (Eq. 4 acts on the edges the genome inherited);
+    2. :func:`remove_edges`, 3. :func:`remove_nodes` (simplify the inherited structure, so
+       that nothing added in this call is undone in it);
+    4. :func:`add_edges`, 5. :func:`add_nodes`;
+    6. :func:`mutate_activations`, 7. :func:`mutate_memory` (over every non-input node,
+       new ones included; a redraw of a freshly drawn property leaves its distribution as
+       it was).
+
+    Args:
+        genome: the parent (a crossover child or a copy).
+        rates: the current mutation rates mu_t.
+        sigma: sigma_w of Eq. 4.
+        registry: the run's innovation registry.
+        rng: the random generator.
+        memory: False for the memory-off ablation (section IV.F): no memory mutation and
+            new nodes get M = 0, so a genome without memory nodes never gets one.
+        removal: False switches edge and node removal off (complexification only).
+
+    Returns:
+        The mutated genome, or ``genome`` itself (fitness included) when no mutation fired,
+        so an unchanged copy can be recognised and need not be evaluated again.
+
+    Raises:
+        ValueError: ``sigma`` negative or not finite, or a registry for other sizes
+            (rates are checked when :class:`MutationRates` is made).
+    """
+    _check_registry(genome, registry)
+    g = mutate_weights(genome, rates.weight, sigma, rng)
+    if removal:
+        g = remove_edges(g, rates.remove_edge, rng)
+        g = remove_nodes(g, rates.remove_node, registry, rng)
+    g = add_edges(g, rates.add_edge, registry, rng)
+    g = add_nodes(g, rates.add_node, registry, rng, memory=memory)
+    g = mutate_activations(g, rates.activation, rng)
+    if memory:
+        g = mutate_memory(g, rates.memory, rng)
+    return g
+
+
+# ------------------------------------------------------------------------- crossover
+def crossover(
+    parent_a: Genome,
+    fitness_a: float,
+    parent_b: Genome,
+    fitness_b: float,
+    rng: np.random.Generator,
+) -> Genome:
+    """AGENT crossover (section II.E): one child from two parents.
+
+    Edges are aligned by innovation number; an innovation number that both parents hold
+    with different endpoints (genomes of different registries) counts as unique. A common
+    edge takes the weight of either parent with probability 1/2; node properties (activation,
+    memory) and unique edges come from the fitter parent, so the child has the fitter
+    parent's topology. On equal fitness the fitter parent is picked at random.
+
+    Args:
+        parent_a: one parent.
+        fitness_a: its fitness (higher is better).
+        parent_b: the other parent.
+        fitness_b: its fitness.
+        rng: the random generator.
+
+    Returns:
+        The child, with no fitness.
+
+    Raises:
+        ValueError: the parents have different sizes or a fitness is NaN.
+    """
+    if parent_a.n_inputs != parent_b.n_inputs or parent_a.n_outputs != parent_b.n_outputs:
+        raise ValueError(
+            f"parent_b has {parent_b.n_inputs} inputs and {parent_b.n_outputs} outputs, "
+            f"parent_a {parent_a.n_inputs} and {parent_a.n_outputs}"
+        )
+    for name, f in (("fitness_a", fitness_a), ("fitness_b", fitness_b)):
+        if math.isnan(f):
+            raise ValueError(f"{name} must be a number, got NaN")
+    if fitness_a > fitness_b:
+        fitter, other = parent_a, parent_b
+    elif fitness_b > fitness_a:
+        fitter, other = parent_b, parent_a
+    elif rng.random() < 0.5:
+        fitter, other = parent_a, parent_b
+    else:
+        fitter, other = parent_b, parent_a
+    coins: list[float] = rng.random(len(fitter.edges)).tolist()
+    theirs = other.edges
+    edges: dict[int, EdgeGene] = {}
+    for (innov, e), c in zip(fitter.edges.items(), coins, strict=True):
+        if c < 0.5:
+            o = theirs.get(innov)
+            if o is not None and o.source == e.source and o.target == e.target:
+                e = o
+        edges[innov] = e
+    return Genome(fitter.n_inputs, fitter.n_outputs, fitter.nodes, edges)
+
+
+# -------------------------------------------------------------------- initialization
+def initial_genome(
+    n_inputs: int,
+    n_outputs: int,
+    registry: InnovationRegistry,
+    rng: np.random.Generator,
+    *,
+    topology: Topology = "agent",
+    memory: bool = True,
+) -> Genome:
+    """One genome of the initial population (section II.B).
+
+    Every input and the bias connect to every output with weights from U[-1, 1]; outputs
+    get a random activation and memory type. With ``topology="agent"`` a random number of
+    hidden nodes, Poisson with mean ``sqrt(n_inputs) * n_outputs``, is then inserted one by
+    one, each splitting an edge drawn uniformly from the current edges (so later nodes may
+    split the edges of earlier ones). The paper fixes only the mean of that number; a
+    Poisson count is the natural choice for a count with a given mean and lets genomes range
+    from minimal to a few times the mean. ``n_inputs`` counts observations, not the bias.
+    ``topology="minimal"`` gives NEAT's start, no hidden nodes.
+
+    Args:
+        n_inputs: observation size n_I.
+        n_outputs: output size n_O.
+        registry: the run's innovation registry, for these sizes.
+        rng: the random generator.
+        topology: ``"agent"`` or ``"minimal"``.
+        memory: False for the memory-off ablation: every node gets M = 0.
+
+    Raises:
+        ValueError: a size is not an integer >= 1, the registry is for other sizes, or
+            ``topology`` is unknown.
+    """
+    _check_sizes(n_inputs, n_outputs, registry)
+    _check_topology(topology)
+    n_src = n_inputs + 1
+    outputs = range(n_src, n_src + n_outputs)
+    props: list[list[float]] = rng.random((n_outputs, 2)).tolist()
+    nodes: dict[int, NodeGene] = {i: NodeGene(i, "input") for i in range(n_inputs)}
+    nodes[n_inputs] = NodeGene(n_inputs, "bias")
+    for o, (u_act, u_mem) in zip(outputs, props, strict=True):
+        nodes[o] = NodeGene(o, "output", _activation(u_act), _memory(u_mem) if memory else 0)
+    weights: list[float] = rng.uniform(-1.0, 1.0, n_src * n_outputs).tolist()
+    edges: dict[int, EdgeGene] = {}
+    for (s, t), w in zip(product(range(n_src), outputs), weights, strict=True):
+        innov = registry.edge(s, t)
+        edges[innov] = EdgeGene(s, t, w, innov)
+    if topology == "agent":
+        n_hidden = int(rng.poisson(math.sqrt(n_inputs) * n_outputs))
+        draws: list[list[float]] = rng.random((n_hidden, 5)).tolist()
+        for u_edge, u_act, u_mem, u_w1, u_w2 in draws:
+            keys = list(edges)
+            e = edges[keys[min(int(u_edge * len(keys)), len(keys) - 1)]]
+            k = registry.split(e.source, e.target, nodes)
+            a = registry.edge(e.source, k)
+            b = registry.edge(k, e.target)
+            del edges[e.innovation]
+            nodes[k] = NodeGene(k, "hidden", _activation(u_act), _memory(u_mem) if memory else 0)
+            edges[a] = EdgeGene(e.source, k, 2.0 * u_w1 - 1.0, a)
+            edges[b] = EdgeGene(k, e.target, 2.0 * u_w2 - 1.0, b)
+    return Genome(n_inputs, n_outputs, _sorted_nodes(nodes), _sorted_edges(edges))
+
+
+def initial_population(
+    size: int,
+    n_inputs: int,
+    n_outputs: int,
+    registry: InnovationRegistry,
+    rng: np.random.Generator,
+    *,
+    topology: Topology = "agent",
+    seed_genome: Genome | None = None,
+    memory: bool = True,
+    sigma: float = 0.2,
+) -> list[Genome]:
+    """The initial population (section II.B).
+
+    Without ``seed_genome``, ``size`` genomes of :func:`initial_genome`: with
+    ``topology="agent"`` their hidden-node count is Poisson with mean
+    ``sqrt(n_inputs) * n_outputs``, where n_I = ``n_inputs`` counts the observation inputs
+    and not the bias (the paper's n_I is the number of inputs of the problem). With one (a
+    prescribed start, which the paper allows), the registry observes it, the first member
+    is the seed genome itself (its stored fitness dropped: it was earned elsewhere) and
+    every other member is a copy with every weight perturbed by N(0, sigma^2) (Eq. 4
+    applied to all edges), so the population starts around the prescribed network.
+
+    Args:
+        size: population size N, >= 1.
+        n_inputs: observation size n_I.
+        n_outputs: output size n_O.
+        registry: the run's innovation registry, for these sizes.
+        rng: the random generator.
+        topology: ``"agent"`` or ``"minimal"`` (ignored with a seed genome).
+        seed_genome: a prescribed starting genome of these sizes, or None.
+        memory: False for the memory-off ablation: no node gets M != 0 (a seed genome
+            with memory nodes is refused).
+        sigma: standard deviation of the seed copies' weight perturbation, >= 0.
+
+    Raises:
+        ValueError: ``size`` not an integer >= 1, a size or the registry not matching,
+            unknown ``topology``, negative ``sigma``, or a ``seed_genome`` of other sizes,
+            invalid, with memory nodes while ``memory=False``, or conflicting with the
+            registry's innovation numbers.
+    """
+    if isinstance(size, bool) or not isinstance(size, int) or size < 1:
+        raise ValueError(f"size must be an integer >= 1, got {size!r}")
+    _check_sizes(n_inputs, n_outputs, registry)
+    _check_topology(topology)
+    _check_sigma(sigma)
+    if seed_genome is None:
+        return [
+            initial_genome(n_inputs, n_outputs, registry, rng, topology=topology, memory=memory)
+            for _ in range(size)
+        ]
+    if seed_genome.n_inputs != n_inputs or seed_genome.n_outputs != n_outputs:
+        raise ValueError(
+            f"seed_genome has {seed_genome.n_inputs} inputs and {seed_genome.n_outputs} "
+            f"outputs; expected {n_inputs} and {n_outputs}"
+        )
+    try:
+        seed_genome.validate()
+    except ValueError as err:
+        raise ValueError(f"seed_genome is not a valid genome: {err}") from None
+    if not memory and any(n.memory != 0 for n in seed_genome.nodes.values()):
+        raise ValueError("seed_genome has memory nodes (M != 0) but memory=False")
+    try:
+        registry.observe(seed_genome)
+    except ValueError as err:
+        raise ValueError(f"seed_genome conflicts with the registry: {err}") from None
+    # validate() does not check the key order the operators rely on; build() sorts.
+    first = Genome.build(
+        n_inputs, n_outputs, seed_genome.nodes.values(), seed_genome.edges.values()
+    )
+    old = list(first.edges.values())
+    deltas: list[list[float]] = rng.normal(0.0, sigma, (size - 1, len(old))).tolist()
+    population = [first]
+    for row in deltas:
+        edges = {
+            e.innovation: EdgeGene(e.source, e.target, e.weight + d, e.innovation)
+            for e, d in zip(old, row, strict=True)
+        }
+        population.append(Genome(n_inputs, n_outputs, first.nodes, edges))
+    return population
