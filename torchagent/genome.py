@@ -170,17 +170,29 @@ class Genome:
         return [(e.source, e.target) for e in self.edges.values()]
 
     def with_fitness(self, fitness: float | None) -> Genome:
-        return Genome(self.n_inputs, self.n_outputs, self.nodes, self.edges, fitness)
+        out = Genome(self.n_inputs, self.n_outputs, self.nodes, self.edges, fitness)
+        key = self.__dict__.get("_structure_key")
+        if key is not None:  # same nodes and edges: the cached key carries over
+            object.__setattr__(out, "_structure_key", key)
+        return out
 
     def structure_key(self) -> tuple[Any, ...]:
         """A hashable value equal for genomes that compute the same function (same nodes,
-        properties, edges and weights); the fitness cache keys on it."""
-        return (
-            self.n_inputs,
-            self.n_outputs,
-            tuple((n.id, n.activation, n.memory) for n in self.nodes.values()),
-            tuple((e.innovation, e.source, e.target, e.weight) for e in self.edges.values()),
-        )
+        properties, edges and weights); the fitness cache keys on it.
+
+        Computed once per genome and cached (a genome is immutable): the generation asks
+        for it several times per genome.
+        """
+        key = self.__dict__.get("_structure_key")
+        if key is None:
+            key = (
+                self.n_inputs,
+                self.n_outputs,
+                tuple((n.id, n.activation, n.memory) for n in self.nodes.values()),
+                tuple((e.innovation, e.source, e.target, e.weight) for e in self.edges.values()),
+            )
+            object.__setattr__(self, "_structure_key", key)
+        return key
 
     # ------------------------------------------------------------------- invariants
     def validate(self) -> Genome:

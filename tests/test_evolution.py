@@ -1,0 +1,275 @@
+"""The AGENT generation: determinism, exact resume, invariants, and learning XOR."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from problems.supervised import XOR, xor_solved
+from torchagent.checkpoint import load_checkpoint, save_checkpoint, state_to_data
+from torchagent.config import CONTROLLED_RATES, AgentConfig
+from torchagent.evolution import Agent, Evaluation
+from torchagent.genome import Genome
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def weight_sum_fitness(genomes: list[Genome]) -> Evaluation:
+    """A cheap deterministic fitness that rewards structure and weights."""
+    fit = [sum(e.weight for e in g.edges.values()) - 0.05 * len(g.nodes) for g in genomes]
+    return Evaluation(fit, episodes=len(genomes))
+
+
+def bounded_fitness(genomes: list[Genome]) -> Evaluation:
+    """A cheap deterministic fitness that saturates, so structure cannot grow without end
+    even at high mutation rates (a reward per edge would make genomes bloat)."""
+    fit = [
+        math.tanh(sum(e.weight for e in g.edges.values()) / 4) - 0.01 * len(g.edges)
+        for g in genomes
+    ]
+    return Evaluation(fit, episodes=len(genomes))
+
+
+def small_config(**kw: Any) -> AgentConfig:
+    base: dict[str, Any] = dict(population_size=40, generations=20)
+    base.update(kw)
+    return AgentConfig(**base)
+
+
+def run_to(agent: Agent, generations: int) -> None:
+    agent.run(generations)
+
+
+def test_same_seed_same_state_different_seed_differs() -> None:
+    a = Agent(XOR(), small_config(), seed=3)
+    b = Agent(XOR(), small_config(), seed=3)
+    c = Agent(XOR(), small_config(), seed=4)
+    for agent in (a, b, c):
+        run_to(agent, 5)
+    assert state_to_data(a.state) == state_to_data(b.state)
+    assert state_to_data(a.state) != state_to_data(c.state)
+
+
+def test_two_processes_give_identical_states_after_20_generations(tmp_path: Path) -> None:
+    script = textwrap.dedent(
+        """
+        import sys, torch
+        from problems.supervised import XOR
+        from torchagent.checkpoint import state_to_data
+        from torchagent.config import AgentConfig
+        from torchagent.evolution import Agent
+        agent = Agent(XOR(), AgentConfig(population_size=30, generations=20), seed=11)
+        agent.run(20)
+        torch.save(state_to_data(agent.state), sys.argv[1])
+        """
+    )
+    outs = []
+    for i in range(2):
+        out = tmp_path / f"state{i}.pt"
+        env = {**os.environ, "PYTHONHASHSEED": str(i)}  # different hash seeds on purpose
+        subprocess.run([sys.executable, "-c", script, str(out)], check=True, cwd=ROOT, env=env)
+        outs.append(out)
+    import torch
+
+    s0, s1 = (torch.load(p, weights_only=True) for p in outs)
+    assert s0["generation"] == 20
+    assert s0 == s1
+
+
+def test_resume_from_generation_10_equals_uninterrupted_run(tmp_path: Path) -> None:
+    full = Agent(XOR(), small_config(), seed=5)
+    run_to(full, 20)
+    first = Agent(XOR(), small_config(), seed=5)
+    run_to(first, 10)
+    path = first.save(tmp_path / "gen10.pt")
+    del first
+    resumed = Agent.resume(path, XOR())
+    assert resumed.state.generation == 10
+    run_to(resumed, 20)
+    assert state_to_data(resumed.state) == state_to_data(full.state)
+
+
+def test_resume_between_ask_and_tell(tmp_path: Path) -> None:
+    ref = Agent(weight_sum_fitness, small_config(), seed=2, n_inputs=3, n_outputs=2)
+    run_to(ref, 3)
+    a = Agent(weight_sum_fitness, small_config(), seed=2, n_inputs=3, n_outputs=2)
+    run_to(a, 2)
+    asked = a.ask()  # stage 1 reproduced, not yet evaluated
+    a.save(tmp_path / "mid.pt")
+    b = Agent.from_state(load_checkpoint(tmp_path / "mid.pt"), weight_sum_fitness)
+    assert [g.structure_key() for g in b.ask()] == [g.structure_key() for g in asked]
+    run_to(b, 3)
+    assert state_to_data(b.state) == state_to_data(ref.state)
+
+
+def test_invariants_hold_after_every_generation() -> None:
+    config = small_config(
+        population_size=60,
+        add_edge_rate=0.05,
+        add_node_rate=0.05,
+        weight_rate=0.2,
+    )
+    agent = Agent(bounded_fitness, config, seed=0, n_inputs=4, n_outputs=2)
+    previous: dict[str, Any] = {}
+
+    def check(ag: Agent, stats: dict[str, Any]) -> None:
+        st = ag.state
+        assert len(st.genomes) == config.population_size
+        for g in st.genomes:
+            g.validate()
+            assert g.fitness is not None
+        assert len(st.niche) == len(st.genomes) == len(st.elite)
+        for name in CONTROLLED_RATES:
+            lo, hi = config.rate_bounds()[name]
+            assert lo <= st.rates[name] <= hi, name
+        assert config.tournament_ratio_min <= st.tournament_ratio <= config.tournament_ratio_max
+        assert 1 <= st.n_w < st.n_t <= config.max_tournament_entrants
+        # Elites of this generation are unchanged members of the previous population.
+        if previous:
+            keys = previous["keys"]
+            for g, is_elite in zip(st.genomes, st.elite, strict=True):
+                if is_elite:
+                    assert (g.structure_key(), g.fitness) in keys
+            # The best genome never gets lost.
+            assert stats["fitness/best"] >= previous["best"]
+        previous["keys"] = {(g.structure_key(), g.fitness) for g in st.genomes}
+        previous["best"] = stats["fitness/best"]
+        assert stats["fitness/best_so_far"] >= stats["fitness/best"] - 1e-12
+        assert sum(stats["niches/sizes"]) == config.population_size
+
+    agent.run(15, callbacks=[check])
+    assert agent.state.generation == 15
+
+
+def test_only_new_genomes_are_evaluated() -> None:
+    calls: list[int] = []
+    seen: dict[tuple[Any, ...], int] = {}
+
+    def fitness(genomes: list[Genome]) -> list[float]:
+        calls.append(len(genomes))
+        for g in genomes:
+            assert g.fitness is None
+            key = g.structure_key()
+            seen[key] = seen.get(key, 0) + 1
+        return [float(len(g.edges)) for g in genomes]
+
+    # Low mutation rates and no crossover make many unchanged copies.
+    config = small_config(crossover_rate=0.0, weight_rate=0.01, weight_rate_min=0.01)
+    agent = Agent(fitness, config, seed=1, n_inputs=2, n_outputs=1)
+    history = agent.run(5).history
+    assert sum(calls) == agent.state.evaluations
+    # The first generation's count includes the initial population.
+    assert calls[0] == config.population_size
+    assert sum(h["cost/new_evaluated"] for h in history) == agent.state.evaluations
+    # Unchanged copies are not evaluated: far fewer than 2 rounds x N per generation.
+    assert agent.state.evaluations < config.population_size * (1 + 5)
+
+
+def test_statistics_have_the_documented_entries() -> None:
+    agent = Agent(XOR(), small_config(), seed=0)
+    stats = agent.step()
+    for key in [
+        "fitness/best",
+        "fitness/mean",
+        "fitness/median",
+        "fitness/best_so_far",
+        "diversity/mst",
+        "diversity/desired",
+        "selection/n_t",
+        "selection/n_w",
+        "selection/ratio",
+        "improvement/best",
+        "improvement/average",
+        "complexity/champion",
+        "complexity/mean",
+        "size/nodes_mean",
+        "size/edges_mean",
+        "niches/count",
+        "niches/sizes",
+        "cost/new_evaluated",
+        "cost/episodes",
+    ] + [f"rates/{r}" for r in CONTROLLED_RATES]:
+        assert key in stats, key
+    assert any(k.startswith("time/") for k in stats)
+    assert stats["cost/episodes"] == agent.state.episodes > 0
+    json.dumps({k: v for k, v in stats.items()})  # plain data
+
+
+def test_failed_evaluations_get_the_worst_fitness() -> None:
+    def fitness(genomes: list[Genome]) -> list[float]:
+        return [math.nan if i % 3 == 0 else 1.0 for i in range(len(genomes))]
+
+    agent = Agent(fitness, small_config(), seed=0, n_inputs=2, n_outputs=1)
+    agent.run(2)
+    assert np.isneginf(agent.state.fitness).any()
+    assert agent.state.champion is not None and agent.state.champion.fitness == 1.0
+
+
+def test_tell_rejects_wrong_counts_and_missing_ask() -> None:
+    agent = Agent(weight_sum_fitness, small_config(), seed=0, n_inputs=2, n_outputs=1)
+    with pytest.raises(RuntimeError, match="without a pending ask"):
+        agent.tell([1.0])
+    asked = agent.ask()
+    with pytest.raises(ValueError, match=f"expected {len(asked)} fitness values, got 1"):
+        agent.tell([1.0])
+
+
+def test_corrupt_and_truncated_checkpoints_fail_clearly(tmp_path: Path) -> None:
+    agent = Agent(XOR(), small_config(), seed=0)
+    agent.run(2)
+    good = save_checkpoint(agent.state, tmp_path / "good.pt")
+    raw = good.read_bytes()
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(ValueError, match="corrupt or truncated checkpoint"):
+        load_checkpoint(truncated)
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(ValueError, match="corrupt or truncated checkpoint"):
+        load_checkpoint(garbage)
+    import torch
+
+    other = tmp_path / "other.pt"
+    torch.save({"format": "torchagent.checkpoint/0"}, other)
+    with pytest.raises(ValueError, match="unsupported checkpoint format"):
+        load_checkpoint(other)
+    with pytest.raises(FileNotFoundError):
+        load_checkpoint(tmp_path / "missing.pt")
+    assert load_checkpoint(good).generation == 2  # the good file is untouched
+
+
+def xor_generations(seed: int, population: int, limit: int) -> int | None:
+    """The generation at which the champion solves XOR, or None within ``limit``."""
+    # XOR is stateless (every case is an episode's first step), where a memory node sees a
+    # zero derivative and outputs a constant; with memory on, output nodes of type M = 1 or
+    # 2 emit 0.5 everywhere and sit on the fitness-3 plateau. Memory is for control tasks.
+    config = AgentConfig(population_size=population, generations=limit, memory=False)
+    agent = Agent(XOR(), config, seed=seed)
+    agent.step()
+    for _ in range(limit):
+        if agent.state.champion is not None and xor_solved(agent.state.champion):
+            return agent.state.generation
+        agent.step()
+    champion = agent.state.champion
+    return agent.state.generation if champion is not None and xor_solved(champion) else None
+
+
+def test_xor_is_learned_reduced() -> None:
+    solved = [xor_generations(seed, 150, 100) for seed in range(3)]
+    assert sum(s is not None for s in solved) >= 2, solved
+
+
+@pytest.mark.slow
+def test_xor_solved_in_9_of_10_seeds() -> None:
+    solved = [xor_generations(seed, 150, 100) for seed in range(10)]
+    print("XOR generations to solve:", solved)
+    assert sum(s is not None for s in solved) >= 9, solved

@@ -1,0 +1,135 @@
+"""Checkpoints: an :class:`~torchagent.evolution.EvolutionState` as plain data.
+
+The file is a ``torch.save`` of dicts, lists, strings and numbers only (genomes in the
+DESIGN.md genome format, the RNG as its bit-generator state), loaded back with
+``weights_only=True`` so a checkpoint can never run code. It is written atomically (temp
+file in the same folder, then ``os.replace``), so a crash mid-save leaves the previous
+checkpoint intact, and carries a format version checked on load.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from torchagent.config import AgentConfig
+from torchagent.evolution import EvolutionState
+from torchagent.genome import Genome
+from torchagent.innovation import InnovationRegistry
+
+FORMAT = "torchagent.checkpoint/1"
+
+_PLAIN_FIELDS = (
+    "n_inputs",
+    "n_outputs",
+    "generation",
+    "phase",
+    "awaiting",
+    "niche",
+    "anchor_vectors",
+    "elite",
+    "rates",
+    "tournament_ratio",
+    "n_t",
+    "n_w",
+    "d0",
+    "diversity",
+    "best_history",
+    "mean_history",
+    "evaluations",
+    "episodes",
+    "env_steps",
+    "problem_state",
+)
+
+
+def state_to_data(state: EvolutionState) -> dict[str, Any]:
+    """The state as plain data (no class instances)."""
+    data: dict[str, Any] = {"format": FORMAT, "config": state.config.to_dict()}
+    for name in _PLAIN_FIELDS:
+        data[name] = getattr(state, name)
+    data["genomes"] = [g.to_dict() for g in state.genomes]
+    data["champion"] = None if state.champion is None else state.champion.to_dict()
+    data["registry"] = state.registry.to_state()
+    data["rng"] = state.rng.bit_generator.state
+    return data
+
+
+def state_from_data(data: Any) -> EvolutionState:
+    """Rebuild a state from :func:`state_to_data` output.
+
+    Raises:
+        ValueError: wrong format version or a malformed field.
+    """
+    if not isinstance(data, dict):
+        raise ValueError("not a torchagent checkpoint (expected a dict of plain data)")
+    fmt = data.get("format")
+    if fmt != FORMAT:
+        raise ValueError(f"unsupported checkpoint format {fmt!r}; expected {FORMAT!r}")
+    try:
+        rng = np.random.default_rng(0)  # replaced by the saved state just below
+        rng.bit_generator.state = data["rng"]
+        state = EvolutionState(
+            config=AgentConfig.from_dict(data["config"]),
+            n_inputs=int(data["n_inputs"]),
+            n_outputs=int(data["n_outputs"]),
+            registry=InnovationRegistry.from_state(data["registry"]),
+            rng=rng,
+        )
+        for name in _PLAIN_FIELDS:
+            setattr(state, name, data[name])
+        state.genomes = [Genome.from_dict(g) for g in data["genomes"]]
+        champion = data["champion"]
+        state.champion = None if champion is None else Genome.from_dict(champion)
+    except KeyError as err:
+        raise ValueError(f"checkpoint is missing the field {err.args[0]!r}") from None
+    except (TypeError, AttributeError) as err:
+        raise ValueError(f"checkpoint has a malformed field: {err}") from None
+    n = len(state.genomes)
+    for name in ("niche", "elite"):
+        if len(getattr(state, name)) not in (0, n):
+            raise ValueError(f"checkpoint field {name!r} does not match {n} genomes")
+    return state
+
+
+def save_checkpoint(state: EvolutionState, path: str | os.PathLike[str]) -> Path:
+    """Write the state atomically; returns the path."""
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    os.close(fd)
+    try:
+        torch.save(state_to_data(state), tmp)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return target
+
+
+def load_checkpoint(path: str | os.PathLike[str]) -> EvolutionState:
+    """Read a checkpoint written by :func:`save_checkpoint`.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: the file is truncated, corrupted, of another format or version.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"no checkpoint at {p}")
+    try:
+        data = torch.load(p, weights_only=True, map_location="cpu")
+    except Exception as err:  # torch raises many types for a damaged zip/pickle
+        msg = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise ValueError(f"{p}: corrupt or truncated checkpoint ({msg})") from None
+    try:
+        return state_from_data(data)
+    except ValueError as err:
+        raise ValueError(f"{p}: {err}") from None

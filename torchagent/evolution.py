@@ -1,0 +1,599 @@
+"""The AGENT generation (paper sections II and III; DESIGN.md "The generation").
+
+All evolving state lives in one :class:`EvolutionState` of plain data. :class:`Agent` drives
+it with ``ask()`` / ``tell(fitnesses)`` (or ``run()``), each generation being two
+evaluation rounds:
+
+* stage 1: niche sizes adjusted by fitness; inside every niche the elites are kept and the
+  rest is bred by adaptive tournament selection, crossover and mutation; the new genomes are
+  evaluated, then the population is speciated again;
+* stage 2: every niche champion crosses with another niche's champion; the mutated child
+  replaces the worst non-elite member of the niche nearest to it; the children are
+  evaluated; then the two controllers update the tournament ratio (Eq. 6, 7, 9) and every
+  mutation rate (Eq. 10, 11).
+
+Only genomes that are new (not unchanged copies) are evaluated.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Protocol, runtime_checkable
+
+import numpy as np
+
+from torchagent import adaptation, complexity, selection, speciation
+from torchagent.config import AgentConfig
+from torchagent.genome import Genome
+from torchagent.innovation import InnovationRegistry
+from torchagent.operators import MutationRates, crossover, initial_population, mutate
+
+Phase = Literal["init", "stage1", "stage2"]
+Stats = dict[str, Any]
+Callback = Callable[["Agent", Stats], None]
+
+
+@dataclass
+class Evaluation:
+    """What a problem returns for a batch of genomes: one fitness per genome (higher is
+    better) and what it cost."""
+
+    fitness: Sequence[float]
+    episodes: int = 0
+    env_steps: int = 0
+
+
+@runtime_checkable
+class Problem(Protocol):
+    """A task AGENT can evolve networks for (the full protocol lives in evaluation.py)."""
+
+    n_inputs: int
+    n_outputs: int
+
+    def evaluate(self, genomes: Sequence[Genome], rng: np.random.Generator) -> Evaluation:
+        """Fitness of each genome; ``rng`` is the run's generator for any randomness."""
+        ...
+
+
+FitnessFn = Callable[[Sequence[Genome]], Sequence[float] | Evaluation]
+
+
+@dataclass
+class EvolutionState:
+    """Everything that evolves, as plain values (checkpointed by checkpoint.py).
+
+    Attributes:
+        config: the hyperparameters of the run.
+        n_inputs, n_outputs: network sizes.
+        generation: completed generations (0 once the initial population is evaluated).
+        phase: the step the next ``ask()`` performs (or is waiting on).
+        awaiting: True between the reproduction of a phase and its ``tell()``.
+        genomes: the population, each carrying its fitness once evaluated.
+        niche: niche index of every genome; anchor_vectors: the count vector of every
+            niche's anchor (stage 2 places its children in the nearest niche).
+        elite: which genomes are this generation's elites (never replaced in stage 2).
+        rates: the controlled mutation rates (Eq. 11), keyed by config.CONTROLLED_RATES.
+        tournament_ratio: N_W / N_T as the controller of Eq. 9 sets it; n_t, n_w: the
+            integer pair realising it.
+        d0: the initial diversity D_0 (Eq. 7); diversity: the last D_t.
+        best_history, mean_history: f_be and f_av of every generation (Eq. 10).
+        champion: the best genome found so far.
+        registry: the run's innovation numbers.
+        rng: the run's generator; every random draw goes through it.
+        evaluations, episodes, env_steps: cost counters.
+        problem_state: opaque plain data a stateful problem keeps across generations.
+    """
+
+    config: AgentConfig
+    n_inputs: int
+    n_outputs: int
+    registry: InnovationRegistry
+    rng: np.random.Generator
+    generation: int = 0
+    phase: Phase = "init"
+    awaiting: bool = False
+    genomes: list[Genome] = field(default_factory=list)
+    niche: list[int] = field(default_factory=list)
+    anchor_vectors: list[list[int]] = field(default_factory=list)
+    elite: list[bool] = field(default_factory=list)
+    rates: dict[str, float] = field(default_factory=dict)
+    tournament_ratio: float = 0.0
+    n_t: int = 0
+    n_w: int = 0
+    d0: float = 0.0
+    diversity: float = 0.0
+    best_history: list[float] = field(default_factory=list)
+    mean_history: list[float] = field(default_factory=list)
+    champion: Genome | None = None
+    evaluations: int = 0
+    episodes: int = 0
+    env_steps: int = 0
+    problem_state: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def fitness(self) -> np.ndarray:
+        """Fitness of every genome (-inf where not yet evaluated or failed)."""
+        return np.array([_fitness(g) for g in self.genomes], dtype=np.float64)
+
+    def mutation_rates(self) -> MutationRates:
+        """The per-element rates the operators use, removals at removal_factor x additions."""
+        r, c = self.rates, self.config
+        removal = c.removal_factor if c.pruning else 0.0
+        return MutationRates(
+            weight=r["weight"],
+            add_edge=r["add_edge"],
+            add_node=r["add_node"],
+            remove_edge=removal * r["add_edge"],
+            remove_node=removal * r["add_node"],
+            activation=r["activation"],
+            memory=r["memory"] if c.memory else 0.0,
+        )
+
+
+def _fitness(g: Genome) -> float:
+    f = g.fitness
+    return -math.inf if f is None or math.isnan(f) else float(f)
+
+
+@dataclass
+class RunResult:
+    """What :meth:`Agent.run` returns."""
+
+    champion: Genome
+    state: EvolutionState
+    history: list[Stats]
+
+
+class Agent:
+    """AGENT on a problem or a plain fitness function.
+
+    Args:
+        problem: a :class:`Problem`, or a callable taking a list of genomes and returning
+            their fitnesses (a sequence of floats or an :class:`Evaluation`).
+        config: the hyperparameters.
+        seed: seeds the run's only generator.
+        n_inputs, n_outputs: network sizes, required with a plain callable.
+        seed_genome: start from copies of this genome (a prescribed initial topology).
+
+    Raises:
+        ValueError: sizes missing or inconsistent.
+    """
+
+    def __init__(
+        self,
+        problem: Problem | FitnessFn,
+        config: AgentConfig | None = None,
+        *,
+        seed: int = 0,
+        n_inputs: int | None = None,
+        n_outputs: int | None = None,
+        seed_genome: Genome | None = None,
+    ) -> None:
+        config = config or AgentConfig()
+        if isinstance(problem, Problem):
+            n_inputs = problem.n_inputs if n_inputs is None else n_inputs
+            n_outputs = problem.n_outputs if n_outputs is None else n_outputs
+        if n_inputs is None or n_outputs is None:
+            raise ValueError("n_inputs and n_outputs are required with a plain fitness callable")
+        if n_inputs < 1 or n_outputs < 1:
+            raise ValueError(f"n_inputs and n_outputs must be >= 1, got {n_inputs}, {n_outputs}")
+        if seed_genome is not None:
+            seed_genome.validate()
+            if (seed_genome.n_inputs, seed_genome.n_outputs) != (n_inputs, n_outputs):
+                raise ValueError(
+                    f"seed_genome has {seed_genome.n_inputs} inputs and "
+                    f"{seed_genome.n_outputs} outputs, the problem {n_inputs} and {n_outputs}"
+                )
+        self.problem = problem
+        self.seed_genome = seed_genome
+        self.state = EvolutionState(
+            config=config,
+            n_inputs=n_inputs,
+            n_outputs=n_outputs,
+            registry=InnovationRegistry(n_inputs, n_outputs),
+            rng=np.random.default_rng(seed),
+        )
+        self._timings: dict[str, float] = {}
+        self._new_evaluated = 0
+
+    @classmethod
+    def from_state(cls, state: EvolutionState, problem: Problem | FitnessFn) -> Agent:
+        """An agent that continues from ``state`` (e.g. one loaded from a checkpoint).
+
+        Raises:
+            ValueError: the problem's sizes differ from the state's.
+        """
+        agent = cls(problem, state.config, n_inputs=state.n_inputs, n_outputs=state.n_outputs)
+        if isinstance(problem, Problem) and (problem.n_inputs, problem.n_outputs) != (
+            state.n_inputs,
+            state.n_outputs,
+        ):
+            raise ValueError(
+                f"the problem has {problem.n_inputs} inputs and {problem.n_outputs} "
+                f"outputs, the checkpoint {state.n_inputs} and {state.n_outputs}"
+            )
+        agent.state = state
+        return agent
+
+    @classmethod
+    def resume(cls, path: str | os.PathLike[str], problem: Problem | FitnessFn) -> Agent:
+        """An agent continuing the run saved at ``path`` (see :meth:`save`); the resumed
+        run is identical to the uninterrupted one.
+
+        Raises:
+            FileNotFoundError, ValueError: see :func:`torchagent.checkpoint.load_checkpoint`.
+        """
+        from torchagent.checkpoint import load_checkpoint
+
+        return cls.from_state(load_checkpoint(path), problem)
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Checkpoint the whole state atomically (at any point, even between ask and tell)."""
+        from torchagent.checkpoint import save_checkpoint
+
+        return save_checkpoint(self.state, path)
+
+    # ---------------------------------------------------------------- ask / tell
+    def ask(self) -> list[Genome]:
+        """The genomes to evaluate next (those without a fitness), after performing the
+        reproduction step of the current phase. Calling it twice without ``tell`` returns
+        the same genomes."""
+        st = self.state
+        if not st.awaiting:
+            t0 = time.perf_counter()
+            phase = st.phase
+            if phase == "init":
+                self._initialise()
+            elif phase == "stage1":
+                self._stage1()
+            else:
+                self._stage2()
+            self._timings[f"reproduce_{phase}"] = time.perf_counter() - t0
+            st.awaiting = True
+        return _unevaluated(st.genomes)
+
+    def tell(self, fitnesses: Sequence[float] | Evaluation) -> Stats | None:
+        """Assign the fitness of the genomes from the last ``ask()`` (same order) and finish
+        the phase. Returns the generation's statistics when a generation completes.
+
+        Raises:
+            RuntimeError: no ``ask()`` is pending.
+            ValueError: the number of fitness values is wrong.
+        """
+        st = self.state
+        if not st.awaiting:
+            raise RuntimeError("tell() called without a pending ask()")
+        pending = _unevaluated(st.genomes)
+        ev = fitnesses if isinstance(fitnesses, Evaluation) else Evaluation(fitnesses)
+        values = [float(v) for v in ev.fitness]
+        if len(values) != len(pending):
+            raise ValueError(f"expected {len(pending)} fitness values, got {len(values)}")
+        scored = {
+            id(g): g.with_fitness(-math.inf if math.isnan(v) else v)
+            for g, v in zip(pending, values, strict=True)
+        }
+        st.genomes = [scored[id(g)] if g.fitness is None else g for g in st.genomes]
+        st.evaluations += len(values)
+        st.episodes += ev.episodes
+        st.env_steps += ev.env_steps
+        self._new_evaluated += len(values)
+        st.awaiting = False
+        t0 = time.perf_counter()
+        phase = st.phase
+        stats: Stats | None = None
+        if phase == "init":
+            self._after_init()
+        elif phase == "stage1":
+            st.phase = "stage2"
+        else:
+            stats = self._after_stage2()
+        self._timings[f"after_{phase}"] = time.perf_counter() - t0
+        if stats is not None:
+            stats.update({f"time/{k}": v for k, v in self._timings.items()})
+            self._timings = {}
+        return stats
+
+    def evaluate(self, genomes: Sequence[Genome]) -> Evaluation:
+        """Evaluate genomes with the agent's problem."""
+        if not genomes:
+            return Evaluation([])
+        if isinstance(self.problem, Problem):
+            return self.problem.evaluate(genomes, self.state.rng)
+        out = self.problem(genomes)
+        return out if isinstance(out, Evaluation) else Evaluation(list(out))
+
+    def step(self) -> Stats:
+        """One full generation (both stages), evaluating with the agent's problem; the first
+        call also creates and evaluates the initial population."""
+        while True:
+            genomes = self.ask()
+            t0 = time.perf_counter()
+            ev = self.evaluate(genomes)
+            self._timings["evaluation"] = self._timings.get("evaluation", 0.0) + (
+                time.perf_counter() - t0
+            )
+            stats = self.tell(ev)
+            if stats is not None:
+                return stats
+
+    def run(self, generations: int | None = None, callbacks: Iterable[Callback] = ()) -> RunResult:
+        """Run until ``generations`` generations are complete (default: config.generations).
+
+        Args:
+            generations: the total generation count to reach (resumed runs continue).
+            callbacks: called as ``cb(agent, stats)`` after every generation; they observe,
+                never steer.
+        """
+        target = self.state.config.generations if generations is None else generations
+        cbs = list(callbacks)
+        history: list[Stats] = []
+        while self.state.generation < target:
+            stats = self.step()
+            history.append(stats)
+            for cb in cbs:
+                cb(self, stats)
+        champion = self.state.champion
+        if champion is None:  # generations=0 on a fresh run: evaluate the start
+            self.tell(self.evaluate(self.ask()))
+            champion = self.state.champion
+        assert champion is not None
+        return RunResult(champion, self.state, history)
+
+    # --------------------------------------------------------------- the phases
+    def _initialise(self) -> None:
+        st, c = self.state, self.state.config
+        st.genomes = initial_population(
+            c.population_size,
+            st.n_inputs,
+            st.n_outputs,
+            st.registry,
+            st.rng,
+            topology=c.initial_topology,
+            seed_genome=self.seed_genome,
+            memory=c.memory,
+            sigma=c.weight_sigma,
+        )
+        st.rates = c.initial_rates()
+        st.n_t, st.n_w = c.tournament_entrants, c.tournament_winners
+        st.tournament_ratio = st.n_w / st.n_t
+
+    def _after_init(self) -> None:
+        st = self.state
+        self._speciate()
+        st.d0 = st.diversity
+        fit = st.fitness
+        st.best_history.append(float(fit.max()))
+        st.mean_history.append(_finite_mean(fit))
+        self._update_champion()
+        st.elite = [False] * len(st.genomes)
+        st.phase = "stage1"
+
+    def _speciate(self) -> np.ndarray:
+        """Speciation (II.C) of the evaluated population, and its diversity D_t (Eq. 6)
+        from the same minimum spanning tree, which also gives the uniqueness (Eq. 3).
+        Returns the count vectors."""
+        st, c = self.state, self.state.config
+        vectors = speciation.count_vectors(st.genomes)
+        tree = speciation.spanning_tree(vectors, c.alpha_p, c.alpha_e)
+        niches = speciation.speciate(
+            vectors, st.fitness, c.niche_count, alpha_p=c.alpha_p, alpha_e=c.alpha_e, tree=tree
+        )
+        st.diversity = tree.length
+        st.niche = [int(k) for k in niches.assignment]
+        st.anchor_vectors = vectors[niches.anchors].tolist()
+        return vectors
+
+    def _stage1(self) -> None:
+        """Niche sizes, elites, tournament selection, crossover, mutation (II.C-II.F)."""
+        st, c = self.state, self.state.config
+        fit = st.fitness
+        assignment = np.asarray(st.niche)
+        n = len(st.genomes)
+        sizes = speciation.niche_sizes(assignment, fit, n, min_size=c.min_niche_size)
+        best = int(np.argmax(fit))
+        rates = st.mutation_rates()
+        new_genomes: list[Genome] = []
+        new_niche: list[int] = []
+        new_elite: list[bool] = []
+        for k in range(len(sizes)):
+            size = int(sizes[k])
+            members = np.flatnonzero(assignment == k)
+            if size == 0 or members.size == 0:
+                continue
+            # Best first; ties keep population order (stable sort) for determinism.
+            ranked = members[np.argsort(-fit[members], kind="stable")]
+            n_elite = min(math.ceil(c.elite_fraction * size), size, ranked.size)
+            elites = [int(i) for i in ranked[:n_elite]]
+            if n_elite == 0 and best in members:  # the population's best is always kept
+                elites = [best]
+            for i in elites:
+                new_genomes.append(st.genomes[i])
+                new_niche.append(k)
+                new_elite.append(True)
+            n_children = size - len(elites)
+            if n_children <= 0:
+                continue
+            pairs = selection.tournament_select(fit[members], st.n_t, st.n_w, n_children, st.rng)
+            for a, b in pairs:
+                pa, pb = st.genomes[members[a]], st.genomes[members[b]]
+                if st.rng.random() < c.crossover_rate:
+                    base = crossover(pa, _fitness(pa), pb, _fitness(pb), st.rng)
+                else:
+                    base = pa
+                child = mutate(
+                    base,
+                    rates,
+                    c.weight_sigma,
+                    st.registry,
+                    st.rng,
+                    memory=c.memory,
+                    removal=c.pruning,
+                )
+                # A mutated genome is new; an unmutated one may equal a parent.
+                new_genomes.append(
+                    _keep_fitness_if_unchanged(child, pa, pb) if child is base else child
+                )
+                new_niche.append(k)
+                new_elite.append(False)
+        st.genomes, st.niche, st.elite = new_genomes, new_niche, new_elite
+
+    def _stage2(self) -> None:
+        """Niche champions cross with other niches' champions (II, stage 2)."""
+        st, c = self.state, self.state.config
+        fit = st.fitness
+        assignment = np.asarray(st.niche)
+        niche_ids = sorted(set(st.niche))
+        if len(niche_ids) < 2:
+            st.phase = "stage2"
+            return
+        champions = {
+            k: int(np.flatnonzero(assignment == k)[np.argmax(fit[assignment == k])])
+            for k in niche_ids
+        }
+        protected = set(np.flatnonzero(st.elite).tolist()) | set(champions.values())
+        anchor_vectors = np.asarray(st.anchor_vectors, dtype=np.int64)
+        rates = st.mutation_rates()
+        genomes = list(st.genomes)
+        for k in niche_ids:
+            others = [j for j in niche_ids if j != k]
+            partner = others[int(st.rng.integers(len(others)))]
+            a, b = genomes[champions[k]], genomes[champions[partner]]
+            base = crossover(a, _fitness(a), b, _fitness(b), st.rng)
+            child = mutate(
+                base,
+                rates,
+                c.weight_sigma,
+                st.registry,
+                st.rng,
+                memory=c.memory,
+                removal=c.pruning,
+            )
+            if child is base:
+                child = _keep_fitness_if_unchanged(child, a, b)
+            diff = np.abs(anchor_vectors - speciation.count_vectors([child])[0])
+            cut = speciation.N_NODE_COUNTS
+            dists = c.alpha_p * diff[:, :cut].sum(1) + c.alpha_e * diff[:, cut:].sum(1)
+            # The nearest niche with a member that may be replaced.
+            for niche_k in np.argsort(dists, kind="stable"):
+                cand = [
+                    i for i in np.flatnonzero(assignment == niche_k).tolist() if i not in protected
+                ]
+                if cand:
+                    worst = min(cand, key=lambda i: (_fitness(genomes[i]), -i))
+                    genomes[worst] = child
+                    protected.add(worst)
+                    st.niche[worst] = int(niche_k)
+                    break
+        st.genomes = genomes
+
+    def _after_stage2(self) -> Stats:
+        """The controllers (III) and the generation's statistics."""
+        st, c = self.state, self.state.config
+        t0 = time.perf_counter()
+        fit = st.fitness
+        st.generation += 1
+        # The next generation's niches, and D_t of the population this generation made.
+        vectors = self._speciate()
+        d_desired = adaptation.desired_diversity(st.d0, st.generation, c.generations, c.beta_d)
+        st.tournament_ratio = adaptation.update_tournament_ratio(
+            st.tournament_ratio,
+            st.diversity,
+            d_desired,
+            c.k_d,
+            bounds=(c.tournament_ratio_min, c.tournament_ratio_max),
+            normalise_by=st.d0 if c.normalise_diversity else None,
+        )
+        st.n_t, st.n_w = adaptation.tournament_pair(
+            st.tournament_ratio,
+            current=(st.n_t, st.n_w),
+            max_entrants=c.max_tournament_entrants,
+        )
+        st.best_history.append(float(fit.max()))
+        st.mean_history.append(_finite_mean(fit))
+        i_be = adaptation.improvement_metric(st.best_history, c.alpha_i)
+        i_av = adaptation.improvement_metric(st.mean_history, c.alpha_i)
+        st.rates = adaptation.update_mutation_rates(st.rates, i_be, i_av, c.k_i, c.rate_bounds())
+        self._update_champion()
+        st.phase = "stage1"
+        self._timings["controllers"] = time.perf_counter() - t0
+        return self._stats(fit, vectors, d_desired, i_be, i_av)
+
+    # ------------------------------------------------------------------ helpers
+    def _update_champion(self) -> None:
+        st = self.state
+        fit = st.fitness
+        best = int(np.argmax(fit))
+        if st.champion is None or fit[best] > _fitness(st.champion):
+            st.champion = st.genomes[best]
+
+    def _stats(
+        self, fit: np.ndarray, vectors: np.ndarray, d_desired: float, i_be: float, i_av: float
+    ) -> Stats:
+        st = self.state
+        finite = fit[np.isfinite(fit)]
+        comp = complexity.population_complexity(st.genomes)
+        best = int(np.argmax(fit))
+        sizes = np.bincount(np.asarray(st.niche), minlength=len(st.anchor_vectors))
+        stats: Stats = {
+            "generation": st.generation,
+            "fitness/best": float(fit.max()),
+            "fitness/mean": float(finite.mean()) if finite.size else -math.inf,
+            "fitness/median": float(np.median(finite)) if finite.size else -math.inf,
+            "fitness/best_so_far": _fitness(st.champion) if st.champion else -math.inf,
+            "diversity/mst": st.diversity,
+            "diversity/desired": d_desired,
+            "selection/n_t": st.n_t,
+            "selection/n_w": st.n_w,
+            "selection/ratio": st.tournament_ratio,
+            **{f"rates/{k}": v for k, v in st.rates.items()},
+            "improvement/best": i_be,
+            "improvement/average": i_av,
+            "complexity/champion": float(comp[best]),
+            "complexity/mean": float(comp.mean()),
+            "size/nodes_mean": float(np.mean([len(g.nodes) for g in st.genomes])),
+            "size/edges_mean": float(np.mean([len(g.edges) for g in st.genomes])),
+            "size/hidden_mean": float(np.mean([g.num_hidden for g in st.genomes])),
+            "niches/count": int(np.count_nonzero(sizes)),
+            "niches/sizes": sizes.tolist(),
+            "cost/new_evaluated": self._new_evaluated,
+            "cost/evaluations": st.evaluations,
+            "cost/episodes": st.episodes,
+            "cost/env_steps": st.env_steps,
+        }
+        self._new_evaluated = 0
+        return stats
+
+
+def _unevaluated(genomes: Sequence[Genome]) -> list[Genome]:
+    """Genomes without a fitness, each object once. Unchanged copies of evaluated genomes
+    keep their fitness (see _keep_fitness_if_unchanged), so these are the new ones."""
+    seen: set[int] = set()
+    out = []
+    for g in genomes:
+        if g.fitness is None and id(g) not in seen:
+            seen.add(id(g))
+            out.append(g)
+    return out
+
+
+def _keep_fitness_if_unchanged(child: Genome, *parents: Genome) -> Genome:
+    """An unchanged copy of a parent keeps the parent's fitness (no re-evaluation); any
+    change clears it."""
+    for p in parents:
+        if child is p:  # mutate() returns its input when no mutation fired
+            return p
+    key = child.structure_key()
+    for p in parents:
+        if p.fitness is not None and p.structure_key() == key:
+            return p
+    return child.with_fitness(None) if child.fitness is not None else child
+
+
+def _finite_mean(fit: np.ndarray) -> float:
+    finite = fit[np.isfinite(fit)]
+    return float(finite.mean()) if finite.size else -math.inf
