@@ -4,6 +4,7 @@ tests and by the evolve-then-finetune demonstrations."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -34,13 +35,21 @@ def xor_solved(genome: Genome) -> bool:
 
 
 class XOR:
-    """XOR with fitness 4 - sum of squared errors (NEAT's), in [0, 4]."""
+    """XOR with fitness 4 - sum of squared errors (NEAT's), in [0, 4].
+
+    Every case is played as the first step of an episode, so the task is stateless; a
+    memory node then sees a zero derivative and outputs a constant (0.5 for a sigmoid),
+    which puts any network whose output node has memory on the fitness-3 plateau. Evolve
+    XOR with ``memory=False`` (the registry's default for it).
+    """
 
     n_inputs = 2
     n_outputs = 1
 
-    def evaluate(self, genomes: Sequence[Genome], rng: np.random.Generator) -> Evaluation:
-        del rng  # deterministic task
+    def evaluate(
+        self, genomes: Sequence[Genome], rng: np.random.Generator, state: dict[str, Any]
+    ) -> Evaluation:
+        del rng, state  # a deterministic, stateless task
         fitness = []
         for g in genomes:
             err = sum((y - t) ** 2 for y, t in zip(xor_outputs(g), XOR_TARGETS, strict=True))

@@ -1,7 +1,30 @@
 """torchagent: AGENT neuroevolution (Behjat et al., adaptive genomic evolution of neural
 network topologies) in PyTorch."""
 
+from torchagent.config import AgentConfig
+from torchagent.evolution import Agent, Evaluation, EvolutionState, Problem, RunResult
+from torchagent.export import export_torchscript
 from torchagent.genome import FORMAT, Activation, EdgeGene, Genome, NodeGene
+from torchagent.innovation import InnovationRegistry
+from torchagent.nn import GenomeModule, compile_genome
+from torchagent.reference import ReferenceNetwork
 
-__all__ = ["FORMAT", "Activation", "EdgeGene", "Genome", "NodeGene"]
+__all__ = [
+    "FORMAT",
+    "Activation",
+    "Agent",
+    "AgentConfig",
+    "EdgeGene",
+    "Evaluation",
+    "EvolutionState",
+    "Genome",
+    "GenomeModule",
+    "InnovationRegistry",
+    "NodeGene",
+    "Problem",
+    "ReferenceNetwork",
+    "RunResult",
+    "compile_genome",
+    "export_torchscript",
+]
 __version__ = "0.1.0"

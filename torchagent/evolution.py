@@ -55,8 +55,18 @@ class Problem(Protocol):
     n_inputs: int
     n_outputs: int
 
-    def evaluate(self, genomes: Sequence[Genome], rng: np.random.Generator) -> Evaluation:
-        """Fitness of each genome; ``rng`` is the run's generator for any randomness."""
+    def evaluate(
+        self, genomes: Sequence[Genome], rng: np.random.Generator, state: dict[str, Any]
+    ) -> Evaluation:
+        """Fitness of each genome.
+
+        Args:
+            genomes: the genomes to evaluate.
+            rng: the run's generator, for any randomness (e.g. drawing scenario seeds).
+            state: the problem's own plain-data state for this run (scenario seeds, best
+                scores so far), kept in the EvolutionState and so in every checkpoint; the
+                problem may read and update it in place.
+        """
         ...
 
 
@@ -303,7 +313,7 @@ class Agent:
         if not genomes:
             return Evaluation([])
         if isinstance(self.problem, Problem):
-            return self.problem.evaluate(genomes, self.state.rng)
+            return self.problem.evaluate(genomes, self.state.rng, self.state.problem_state)
         out = self.problem(genomes)
         return out if isinstance(out, Evaluation) else Evaluation(list(out))
 

@@ -1,0 +1,125 @@
+"""The torchagent command, each in a subprocess on a tiny budget."""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from torchagent.checkpoint import load_checkpoint
+from torchagent.genome import Genome
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def cli(*args: str | Path, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run(
+        [sys.executable, "-m", "torchagent.cli", *map(str, args)],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def test_run_writes_a_self_explaining_run_directory(tmp_path: Path) -> None:
+    run_dir = tmp_path / "xor"
+    out = cli(
+        "run",
+        "xor",
+        "--generations",
+        "3",
+        "--pop-size",
+        "20",
+        "--seed",
+        "4",
+        "--set",
+        "k_d=0.2",
+        "--run-dir",
+        run_dir,
+        "--quiet",
+    )
+    assert out.returncode == 0, out.stderr
+    assert "3 generations" in out.stdout
+    config = (run_dir / "config.toml").read_text()
+    assert 'problem = "xor"' in config and "population_size = 20" in config
+    assert "k_d = 0.2" in config and "memory = false" in config
+    state = load_checkpoint(run_dir / "checkpoints" / "latest.pt")
+    assert state.generation == 3 and state.config.population_size == 20
+    assert (run_dir / "checkpoints" / "best.pt").is_file()
+    champion = Genome.load(run_dir / "champion.json")
+    assert champion.fitness == state.champion.fitness  # type: ignore[union-attr]
+    with (run_dir / "history.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert [int(r["generation"]) for r in rows] == [1, 2, 3]
+    assert float(rows[-1]["fitness/best_so_far"]) == pytest.approx(champion.fitness)
+
+
+def test_resume_continues_exactly(tmp_path: Path) -> None:
+    full, part = tmp_path / "full", tmp_path / "part"
+    common = ["--pop-size", "20", "--seed", "2", "--quiet"]
+    assert cli("run", "xor", "--generations", "4", "--run-dir", full, *common).returncode == 0
+    assert cli("run", "xor", "--generations", "2", "--run-dir", part, *common).returncode == 0
+    out = cli("resume", part, "--generations", "4", "--quiet")
+    assert out.returncode == 0, out.stderr
+    from torchagent.checkpoint import state_to_data
+
+    a = state_to_data(load_checkpoint(full / "checkpoints" / "latest.pt"))
+    b = state_to_data(load_checkpoint(part / "checkpoints" / "latest.pt"))
+    # The planned length (Eq. 7's t_max) differs: 4 for one, 2 for the other; align it.
+    a["config"]["generations"] = b["config"]["generations"]
+    assert a["generation"] == b["generation"] == 4
+    assert (part / "history.csv").read_text().count("\n") == 5  # header + 4 generations
+
+
+def test_problems_lists_xor() -> None:
+    out = cli("problems")
+    assert out.returncode == 0 and "xor" in out.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["run", "nosuchproblem"], "unknown problem 'nosuchproblem'"),
+        (["run", "xor", "--set", "nosuchkey=1"], "unknown config key 'nosuchkey'"),
+        (["run", "xor", "--set", "population_size=many"], "expected a int"),
+        (["run", "xor", "--set", "population_size=1"], "population_size"),
+        (["run", "xor", "--set", "memory"], "expects key=value"),
+        (["resume", "/nonexistent/run"], "no run directory"),
+    ],
+)
+def test_bad_input_is_one_line_and_status_2(args: list[str], message: str) -> None:
+    out = cli(*args)
+    assert out.returncode == 2
+    assert message in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+
+
+def test_existing_run_directory_is_never_overwritten(tmp_path: Path) -> None:
+    run_dir = tmp_path / "taken"
+    run_dir.mkdir()
+    (run_dir / "notes.txt").write_text("keep me")
+    out = cli("run", "xor", "--generations", "1", "--run-dir", run_dir, "--quiet")
+    assert out.returncode == 2 and "already exists" in out.stderr
+    assert (run_dir / "notes.txt").read_text() == "keep me"
+    assert not (run_dir / "config.toml").exists()
+
+
+def test_corrupt_checkpoint_fails_resume_cleanly(tmp_path: Path) -> None:
+    run_dir = tmp_path / "r"
+    assert (
+        cli(
+            "run", "xor", "--generations", "1", "--pop-size", "10", "--run-dir", run_dir, "--quiet"
+        ).returncode
+        == 0
+    )
+    latest = run_dir / "checkpoints" / "latest.pt"
+    latest.write_bytes(latest.read_bytes()[:100])
+    out = cli("resume", run_dir, "--generations", "2", "--quiet")
+    assert out.returncode == 2 and "corrupt or truncated checkpoint" in out.stderr

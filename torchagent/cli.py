@@ -1,0 +1,296 @@
+"""The ``torchagent`` command: ``run``, ``resume`` and ``problems``.
+
+A run directory explains itself::
+
+    RUN_DIR/config.toml            the problem, the seed and the resolved AgentConfig
+    RUN_DIR/checkpoints/latest.pt  the whole EvolutionState after the last generation
+    RUN_DIR/checkpoints/best.pt    the state when the best champion so far was found
+    RUN_DIR/champion.json          the champion genome (DESIGN.md genome format)
+    RUN_DIR/history.csv            one row of statistics per generation
+
+Every bad input (an unknown problem, an unknown ``--set`` key, a value of the wrong type,
+a missing run directory, a corrupt checkpoint) ends with a one-line error on stderr and
+exit status 2; nothing already saved is overwritten. The command imports ``problems``
+(task definitions) lazily: it is the edge where the library meets the tasks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import math
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, get_args, get_type_hints
+
+from torchagent.config import AgentConfig
+from torchagent.evolution import Agent, Stats
+from torchagent.genome import atomic_write_text
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+
+class CLIError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+# ------------------------------------------------------------------------ config
+def parse_value(name: str, text: str) -> Any:
+    """``text`` converted to the type of AgentConfig field ``name``.
+
+    Raises:
+        CLIError: an unknown field or a value of the wrong type.
+    """
+    hints = get_type_hints(AgentConfig)
+    names = [f.name for f in dataclasses.fields(AgentConfig)]
+    if name not in names:
+        raise CLIError(f"unknown config key {name!r} (see AgentConfig for the fields)")
+    hint = hints[name]
+    try:
+        if hint is bool:
+            low = text.strip().lower()
+            if low not in ("true", "false", "1", "0", "yes", "no"):
+                raise ValueError(text)
+            return low in ("true", "1", "yes")
+        if hint is int:
+            return int(text)
+        if hint is float:
+            return float(text)
+    except ValueError:
+        raise CLIError(f"--set {name}={text}: expected a {hint.__name__}") from None
+    if get_args(hint) and text not in get_args(hint):
+        raise CLIError(f"--set {name}={text}: expected one of {', '.join(get_args(hint))}")
+    return text
+
+
+def resolve_config(
+    defaults: Mapping[str, Any], file: Path | None, overrides: Mapping[str, Any]
+) -> AgentConfig:
+    """AgentConfig from the library defaults, then the problem's ``defaults``, then the
+    ``[config]`` table of a TOML ``file``, then ``overrides``.
+
+    Raises:
+        CLIError: an unreadable file, an unknown key or an invalid value.
+    """
+    values = dict(defaults)
+    if file is not None:
+        try:
+            data = tomllib.loads(file.read_text())
+        except (OSError, tomllib.TOMLDecodeError) as err:
+            raise CLIError(f"cannot read config file {file}: {err}") from None
+        table = data.get("config", data)
+        if not isinstance(table, dict):
+            raise CLIError(f"{file}: [config] must be a table")
+        values.update(table)
+    values.update(overrides)
+    try:
+        return AgentConfig.from_dict(values)
+    except ValueError as err:
+        raise CLIError(str(err)) from None
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return repr(v)
+
+
+def config_toml(run: Mapping[str, Any], config: AgentConfig) -> str:
+    """The run settings and the config as TOML (flat tables of scalars)."""
+    lines = ["# torchagent run settings and the resolved AgentConfig", "[run]"]
+    lines += [f"{k} = {_toml_value(v)}" for k, v in run.items()]
+    lines += ["", "[config]"]
+    lines += [f"{k} = {_toml_value(v)}" for k, v in config.to_dict().items()]
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------- reporting
+class RunDirectory:
+    """Writes a run's files as generations complete (a callback for :meth:`Agent.run`)."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+        self.checkpoints = root / "checkpoints"
+        self.history = root / "history.csv"
+        self._best = -math.inf
+        self._columns: list[str] | None = None
+        if self.history.exists():
+            with self.history.open() as fh:
+                header = fh.readline().strip()
+            self._columns = header.split(",") if header else None
+
+    def __call__(self, agent: Agent, stats: Stats) -> None:
+        agent.save(self.checkpoints / "latest.pt")
+        champion = agent.state.champion
+        if champion is not None and champion.fitness is not None:
+            if champion.fitness > self._best:
+                self._best = champion.fitness
+                agent.save(self.checkpoints / "best.pt")
+            champion.save(self.root / "champion.json")
+        self._append(stats)
+
+    def _append(self, stats: Stats) -> None:
+        row = {k: v for k, v in stats.items() if isinstance(v, (int, float))}
+        if self._columns is None:
+            self._columns = list(row)
+            with self.history.open("w", newline="") as fh:
+                csv.writer(fh).writerow(self._columns)
+        with self.history.open("a", newline="") as fh:
+            csv.writer(fh).writerow([row.get(c, "") for c in self._columns])
+
+
+class Progress:
+    """A tqdm bar over generations: best and mean fitness, diversity."""
+
+    def __init__(self, total: int, done: int, enabled: bool) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, initial=done, unit="gen", disable=not enabled)
+
+    def __call__(self, agent: Agent, stats: Stats) -> None:
+        self.bar.set_postfix(
+            best=f"{stats['fitness/best_so_far']:.4g}",
+            mean=f"{stats['fitness/mean']:.4g}",
+            D=f"{stats['diversity/mst']:.4g}",
+        )
+        self.bar.update(1)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+# ------------------------------------------------------------------------ commands
+def _load_spec(name: str) -> Any:
+    from problems import registry
+
+    try:
+        return registry.get(name)
+    except ValueError as err:
+        raise CLIError(str(err)) from None
+
+
+def _evolve(agent: Agent, root: Path, generations: int, quiet: bool) -> None:
+    target = generations
+    progress = Progress(target, agent.state.generation, not quiet)
+    start = time.perf_counter()
+    try:
+        result = agent.run(target, callbacks=[RunDirectory(root), progress])
+    finally:
+        progress.close()
+    champ = result.champion
+    print(
+        f"{agent.state.generation} generations in {time.perf_counter() - start:.1f} s; "
+        f"champion fitness {champ.fitness:.6g} ({champ.num_hidden} hidden nodes, "
+        f"{len(champ.edges)} edges); run directory {root}"
+    )
+
+
+def cmd_run(args: argparse.Namespace) -> None:
+    spec = _load_spec(args.problem)
+    overrides: dict[str, Any] = {}
+    for item in args.set or []:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise CLIError(f"--set expects key=value, got {item!r}")
+        overrides[key.strip()] = parse_value(key.strip(), value.strip())
+    if args.pop_size is not None:
+        overrides["population_size"] = args.pop_size
+    if args.generations is not None:
+        overrides["generations"] = args.generations
+    config = resolve_config(spec.config, args.config, overrides)
+    root = args.run_dir or Path("runs") / f"{spec.name}-seed{args.seed}"
+    if root.exists() and any(root.iterdir()):
+        raise CLIError(
+            f"run directory {root} already exists and is not empty; continue it with "
+            f"'torchagent resume {root}' or choose another --run-dir"
+        )
+    problem = spec.make()
+    agent = Agent(problem, config, seed=args.seed)
+    root.mkdir(parents=True, exist_ok=True)
+    run_settings = {"problem": spec.name, "seed": args.seed}
+    atomic_write_text(root / "config.toml", config_toml(run_settings, config))
+    _evolve(agent, root, config.generations, args.quiet)
+
+
+def cmd_resume(args: argparse.Namespace) -> None:
+    root: Path = args.run_dir
+    if not root.is_dir():
+        raise CLIError(f"no run directory at {root}")
+    try:
+        settings = tomllib.loads((root / "config.toml").read_text())
+    except (OSError, tomllib.TOMLDecodeError) as err:
+        raise CLIError(f"{root}: cannot read config.toml ({err})") from None
+    name = settings.get("run", {}).get("problem")
+    if not isinstance(name, str):
+        raise CLIError(f"{root}/config.toml has no [run] problem")
+    spec = _load_spec(name)
+    try:
+        agent = Agent.resume(root / "checkpoints" / "latest.pt", spec.make())
+    except (FileNotFoundError, ValueError) as err:
+        raise CLIError(str(err)) from None
+    target = args.generations or agent.state.config.generations
+    _evolve(agent, root, target, args.quiet)
+
+
+def cmd_problems(args: argparse.Namespace) -> None:
+    from problems import registry
+
+    for name in registry.names():
+        spec = registry.get(name)
+        print(f"{name:24s} {spec.description}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="torchagent", description="AGENT neuroevolution (adaptive NEAT) in PyTorch"
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="evolve a network for a problem")
+    run.add_argument("problem", help="a name from 'torchagent problems'")
+    run.add_argument("--generations", type=int, help="generations to run (config default)")
+    run.add_argument("--pop-size", type=int, help="population size N")
+    run.add_argument("--seed", type=int, default=0, help="the run's only seed (default 0)")
+    run.add_argument("--config", type=Path, help="a TOML file with a [config] table")
+    run.add_argument(
+        "--set", action="append", metavar="KEY=VALUE", help="override any AgentConfig field"
+    )
+    run.add_argument("--run-dir", type=Path, help="where to write (default runs/NAME-seedS)")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.set_defaults(func=cmd_run)
+
+    resume = sub.add_parser("resume", help="continue a run from its latest checkpoint")
+    resume.add_argument("run_dir", type=Path)
+    resume.add_argument("--generations", type=int, help="total generations to reach")
+    resume.add_argument("--quiet", action="store_true")
+    resume.set_defaults(func=cmd_resume)
+
+    problems = sub.add_parser("problems", help="list the problems 'run' knows")
+    problems.set_defaults(func=cmd_problems)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``torchagent`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        args.func(args)
+    except CLIError as err:
+        print(f"torchagent: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("torchagent: interrupted; the latest checkpoint is kept", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
