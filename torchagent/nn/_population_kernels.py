@@ -1,0 +1,257 @@
+"""The numba kernels of :class:`torchagent.nn.population.PopulationNet` (its CPU fast path).
+
+Imported only when a numba-backed population net is first built, so that ``import
+torchagent`` neither needs numba nor pays for importing it; each kernel is compiled on its
+first call (``njit`` without a signature), once per process and state dtype.
+
+Both kernels are one loop over genomes (parallel or serial, see the end of the file) that
+walks a genome's computed nodes in topological order, each node's incoming edges in CSR
+form. They differ in how a genome's environments are laid out:
+
+- ``_step_single``, one environment per genome: a node's input sum lives in a register
+  and node values are a ``(genomes, slots)`` block.
+- ``_step_lanes``, several: a genome's environments are padded to a multiple of
+  :data:`LANES` and node values are a ``(genomes, slots, lanes)`` block. Every edge then
+  updates ``LANES`` independent register accumulators from adjacent values: eight
+  independent add chains instead of a store and reload per edge and environment, which
+  measured about 1.3x faster than a loop over the environment count (numba leaves LLVM's
+  SLP vectoriser off, so neither form becomes vector code). The padding lanes compute on
+  zero observations and are never read back.
+
+fastmath stays off: it would let LLVM reassociate the edge sums and flush subnormals, so the
+fast path would no longer add the terms in the reference's order. ``cache=False``: a cache
+would be written next to this file (site-packages or the source tree) the first time it
+runs.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import numba
+import numpy as np
+
+__all__ = ["LANES", "kernel", "max_threads", "thread_count"]
+
+LANES = 8
+"""Environments evaluated together by ``_step_lanes``, whose accumulators are spelled out
+for this width."""
+
+
+def _step_single(
+    obs: np.ndarray,
+    out: np.ndarray,
+    vals: np.ndarray,
+    hist1: np.ndarray,
+    hist2: np.ndarray,
+    fresh: np.ndarray,
+    node_ptr: np.ndarray,
+    node_slot: np.ndarray,
+    node_act: np.ndarray,
+    node_mem: np.ndarray,
+    edge_ptr: np.ndarray,
+    edge_src: np.ndarray,
+    weight: np.ndarray,
+    zero: float,
+    one: float,
+    two: float,
+    mod_scale: float,
+) -> None:
+    """One time step of every genome on its one environment, in place.
+
+    Args:
+        obs: ``(n_genomes, n_in)`` observations.
+        out: ``(n_genomes, n_out)``, receives the output node values.
+        vals: ``(n_genomes, max_slots)`` scratch node values; slot = rank of the node id
+            within its genome, so inputs, bias and outputs sit at their ids.
+        hist1: ``(n_nodes,)`` U(t-1) of every computed node (CSR order); updated.
+        hist2: ``(n_nodes,)`` U(t-2); updated.
+        fresh: ``(n_genomes,)`` uint8, 1 where this is an episode's first step.
+        node_ptr: ``(n_genomes + 1,)`` each genome's range of computed nodes.
+        node_slot: slot of each computed node, in topological order within its genome.
+        node_act: activation index (Eq. 1) of each computed node.
+        node_mem: memory type M (Eq. 2) of each computed node.
+        edge_ptr: ``(n_nodes + 1,)`` each computed node's range of incoming edges.
+        edge_src: slot of each edge's source.
+        weight: each edge's weight.
+        zero: 0 in the state dtype.
+        one: 1 in the state dtype.
+        two: 2 in the state dtype.
+        mod_scale: 4.9 in the state dtype.
+
+    The scalars are passed in the state dtype so that numba types the float32
+    specialisation in float32 throughout instead of promoting to float64 at every literal.
+    """
+    n_in = obs.shape[1]
+    n_out = out.shape[1]
+    for g in numba.prange(node_ptr.shape[0] - 1):
+        for i in range(n_in):
+            vals[g, i] = obs[g, i]
+        vals[g, n_in] = one
+        first = fresh[g] != 0
+        for j in range(node_ptr[g], node_ptr[g + 1]):
+            u = zero
+            for k in range(edge_ptr[j], edge_ptr[j + 1]):
+                u += weight[k] * vals[g, edge_src[k]]
+            v = u
+            m = node_mem[j]
+            if m != 0:
+                # Eq. 2 with dt = 1; at an episode's first step the missing history is U(t).
+                u1 = u if first else hist1[j]
+                u2 = u if first else hist2[j]
+                hist2[j] = u1
+                hist1[j] = u
+                v = u - u1 if m == 1 else u - two * u1 + u2
+            a = node_act[j]
+            if a == 1:
+                v = min(max(v, zero), one)
+            elif a == 0:
+                v = one / (one + math.exp(-mod_scale * v))
+            else:
+                v = one / (one + math.exp(-v))
+            vals[g, node_slot[j]] = v
+        for k in range(n_out):
+            out[g, k] = vals[g, n_in + 1 + k]
+
+
+def _step_lanes(
+    obs: np.ndarray,
+    out: np.ndarray,
+    vals: np.ndarray,
+    hist1: np.ndarray,
+    hist2: np.ndarray,
+    fresh: np.ndarray,
+    node_ptr: np.ndarray,
+    node_slot: np.ndarray,
+    node_act: np.ndarray,
+    node_mem: np.ndarray,
+    edge_ptr: np.ndarray,
+    edge_src: np.ndarray,
+    weight: np.ndarray,
+    envs: int,
+    zero: float,
+    one: float,
+    two: float,
+    mod_scale: float,
+) -> None:
+    """One time step of every genome on each of its ``envs`` environments, in place.
+
+    Args:
+        obs: ``(n_genomes * envs, n_in)`` observations, genome-major rows.
+        out: ``(n_genomes * envs, n_out)``, receives the output node values.
+        vals: ``(n_genomes, max_slots, lanes)`` scratch node values, ``lanes`` the
+            environment count rounded up to a multiple of :data:`LANES`.
+        hist1: ``(n_nodes, lanes)`` U(t-1) of every computed node (CSR order); updated.
+        hist2: ``(n_nodes, lanes)`` U(t-2); updated.
+        fresh: ``(n_genomes, lanes)`` uint8, 1 where this is an episode's first step.
+        node_ptr: as for ``_step_single``; likewise the other structure arrays.
+        node_slot: slot of each computed node.
+        node_act: activation index of each computed node.
+        node_mem: memory type of each computed node.
+        edge_ptr: each computed node's range of incoming edges.
+        edge_src: slot of each edge's source.
+        weight: each edge's weight.
+        envs: environments per genome (rows of ``obs`` per genome).
+        zero: 0 in the state dtype.
+        one: 1 in the state dtype.
+        two: 2 in the state dtype.
+        mod_scale: 4.9 in the state dtype.
+    """
+    n_in = obs.shape[1]
+    n_out = out.shape[1]
+    lanes = vals.shape[2]
+    for g in numba.prange(node_ptr.shape[0] - 1):
+        r0 = g * envs
+        for e in range(envs):
+            for i in range(n_in):
+                vals[g, i, e] = obs[r0 + e, i]
+        for e in range(lanes):
+            vals[g, n_in, e] = one
+        for j in range(node_ptr[g], node_ptr[g + 1]):
+            t = node_slot[j]
+            m = node_mem[j]
+            a = node_act[j]
+            scale = mod_scale if a == 0 else one
+            for c in range(0, lanes, LANES):
+                # One register accumulator per lane: eight independent sums per edge loop.
+                s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = zero
+                for k in range(edge_ptr[j], edge_ptr[j + 1]):
+                    s = edge_src[k]
+                    w = weight[k]
+                    s0 += w * vals[g, s, c]
+                    s1 += w * vals[g, s, c + 1]
+                    s2 += w * vals[g, s, c + 2]
+                    s3 += w * vals[g, s, c + 3]
+                    s4 += w * vals[g, s, c + 4]
+                    s5 += w * vals[g, s, c + 5]
+                    s6 += w * vals[g, s, c + 6]
+                    s7 += w * vals[g, s, c + 7]
+                vals[g, t, c] = s0
+                vals[g, t, c + 1] = s1
+                vals[g, t, c + 2] = s2
+                vals[g, t, c + 3] = s3
+                vals[g, t, c + 4] = s4
+                vals[g, t, c + 5] = s5
+                vals[g, t, c + 6] = s6
+                vals[g, t, c + 7] = s7
+                if m != 0:
+                    # Eq. 2 with dt = 1; at an episode's first step the missing history
+                    # is U(t).
+                    for e in range(c, c + LANES):
+                        u = vals[g, t, e]
+                        first = fresh[g, e] != 0
+                        u1 = u if first else hist1[j, e]
+                        u2 = u if first else hist2[j, e]
+                        hist2[j, e] = u1
+                        hist1[j, e] = u
+                        vals[g, t, e] = u - u1 if m == 1 else u - two * u1 + u2
+                if a == 1:
+                    for e in range(c, c + LANES):
+                        vals[g, t, e] = min(max(vals[g, t, e], zero), one)
+                else:
+                    for e in range(c, c + LANES):
+                        vals[g, t, e] = one / (one + math.exp(-scale * vals[g, t, e]))
+        for e in range(envs):
+            for k in range(n_out):
+                out[r0 + e, k] = vals[g, n_in + 1 + k, e]
+
+
+# Each kernel comes parallel (prange over genomes on numba's threading layer) and serial
+# (prange is range: no thread pool is ever started, so it is safe in forked workers and
+# from several Python threads at once). Both compile lazily, on first use.
+_OPTIONS: dict[str, Any] = {"fastmath": False, "cache": False, "nogil": True, "boundscheck": False}
+_KERNELS: dict[tuple[bool, bool], Callable[..., None]] = {
+    (lanes, parallel): numba.njit(parallel=parallel, **_OPTIONS)(
+        _step_lanes if lanes else _step_single
+    )
+    for lanes in (False, True)
+    for parallel in (False, True)
+}
+
+
+def kernel(*, lanes: bool, parallel: bool) -> Callable[..., None]:
+    """The compiled step: ``_step_lanes`` or ``_step_single``, parallel or serial."""
+    return _KERNELS[(lanes, parallel)]
+
+
+def max_threads() -> int:
+    """The most threads numba's parallel kernels may use (``NUMBA_NUM_THREADS``)."""
+    return int(vars(numba.config)["NUMBA_NUM_THREADS"])
+
+
+@contextmanager
+def thread_count(threads: int | None) -> Iterator[None]:
+    """Run the parallel kernels of this block on ``threads`` threads (numba's setting is
+    per calling thread and restored afterwards); None or 1 leaves it alone."""
+    if threads is None or threads == 1:
+        yield
+        return
+    before = numba.get_num_threads()
+    numba.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
