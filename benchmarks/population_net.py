@@ -58,7 +58,7 @@ def grow_population(size: int, rng: np.random.Generator) -> list[Genome]:
         while len(g.nodes) < n_target:
             g = add_nodes(g, 1.0 / len(g.edges), registry, rng)
         while len(g.edges) < e_target:
-            g = add_edges(g, 1.0 / len(g.nodes) ** 2, registry, rng)
+            g = add_edges(g, 1.0 / len(g.nodes), registry, rng)
         # The Poisson draw of initial hidden nodes can start a genome past the ranges.
         if len(g.nodes) <= NODES[1] and len(g.edges) <= EDGES[1]:
             genomes.append(g.validate())

@@ -173,7 +173,7 @@ def run_sequence(
         if op == "weights":
             child = mutate_weights(g, rate, 0.2, rng)
         elif op == "add_edges":
-            child = add_edges(g, rate / 6.0, reg, rng)  # per node pair: there are many
+            child = add_edges(g, rate, reg, rng)
         elif op == "remove_edges":
             child = remove_edges(g, rate, rng)
         elif op == "add_nodes":
@@ -299,7 +299,12 @@ def test_an_edge_that_would_close_a_cycle_is_not_added() -> None:
     g = make(1, 1, [(0, 3, 0.1), (3, 4, 0.2), (4, 2, 0.3)], reg, {3: (MOD, 0), 4: (SIG, 2)})
     every_pair = {(s, t) for s in (0, 1, 3, 4) for t in (2, 3, 4) if s != t}
     for seed in range(10):
-        child = add_edges(g, 1.0, reg, np.random.default_rng(seed)).validate()
+        # At rate 1 every source node gains one edge per call; repeated, every allowed
+        # pair fills in and only the cycle-closing one stays out.
+        rng = np.random.default_rng(seed)
+        child = g
+        for _ in range(len(every_pair)):
+            child = add_edges(child, 1.0, reg, rng).validate()
         assert set(child.edge_pairs()) == every_pair - {(4, 3)}
         for e in child.edges.values():
             if (e.source, e.target) not in set(g.edge_pairs()):
@@ -547,7 +552,9 @@ def test_a_seed_genome_with_unsorted_keys_is_put_in_order() -> None:
     for member in pop:
         assert list(member.nodes) == sorted(member.nodes)
         assert list(member.edges) == sorted(member.edges)
-        grown = add_edges(member, 1.0, run_reg, np.random.default_rng(1)).validate()
+        grown, rng = member, np.random.default_rng(1)
+        for _ in range(8):  # one new edge per source node per call, until full
+            grown = add_edges(grown, 1.0, run_reg, rng).validate()
         assert set(grown.edge_pairs()) == {(s, t) for s in (0, 1, 2, 4) for t in (3, 4) if s != t}
 
 
@@ -805,3 +812,16 @@ def test_registry_refuses_bad_sizes() -> None:
     for n_in, n_out in ((0, 1), (1, 0), (True, 1), (1.5, 1)):
         with pytest.raises(ValueError, match="must be an integer >= 1"):
             InnovationRegistry(n_in, n_out)  # type: ignore[arg-type]
+
+
+def test_add_edges_hits_each_source_node_at_its_rate() -> None:
+    # Inputs 0, 1, 2, bias 3, output 4, hidden 5; edges 0->5, 5->4. Sources with a free
+    # target: 0 (-> 4), 1, 2, 3 (-> 4 or 5); the hidden node 5 has none (4 is taken, 5 is
+    # itself). Each of the four gains one edge with probability 0.3: mean 1.2 per call.
+    reg = InnovationRegistry(3, 1)
+    g = make(3, 1, [(0, 5, 0.5), (5, 4, -0.5)], reg, {5: (RAMP, 0)})
+    rng = np.random.default_rng(7)
+    added = [len(add_edges(g, 0.3, reg, rng).edges) - 2 for _ in range(4000)]
+    # Binomial(4, 0.3): standard error of the mean sqrt(4 * 0.21 / 4000) = 0.0145.
+    assert abs(np.mean(added) - 1.2) < 5 * 0.0145
+    assert max(added) <= 4

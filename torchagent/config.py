@@ -49,7 +49,7 @@ class AgentConfig:
     weight_sigma: float = 0.2
     """sigma_w, standard deviation of the weight mutation (Eq. 4); >= 0."""
     add_edge_rate: float = 0.007
-    """Probability per ordered node pair of adding an edge; in [0, 1]."""
+    """Probability per source node (input, bias, hidden) of a new outgoing edge; in [0, 1]."""
     add_edge_rate_min: float = 0.005
     """Lower clamp of add_edge_rate."""
     add_edge_rate_max: float = 0.1
@@ -118,6 +118,11 @@ class AgentConfig:
     """K_I, gain of the mutation-rate controller (Eq. 11); >= 0, 0 switches it off."""
     alpha_i: float = 1.1
     """alpha_I, scale of fitness differences in the improvement metric (Eq. 10); > 0."""
+    improvement_clip: float = 1.0
+    """Bound on |(I_be - I_av) / I_be| in Eq. 11, so one generation changes a rate by at
+    most exp(K_I x clip); >= 0, 0 uses the literal form. I_be is near 0 whenever the best
+    fitness stalls, and the literal ratio then pins every rate to its upper bound in one
+    generation (I_be > I_av already keeps it in (0, 1])."""
 
     # --------------------------------------------------------------- evaluation
     scenarios: int = 5
@@ -174,6 +179,7 @@ class AgentConfig:
         _at_least(self, "k_d", 0.0)
         _at_least(self, "beta_d", 1.0)
         _at_least(self, "k_i", 0.0)
+        _at_least(self, "improvement_clip", 0.0)
         if not self.alpha_i > 0.0:
             raise ValueError(f"alpha_i must be > 0, got {self.alpha_i}")
         _at_least(self, "scenarios", 1)

@@ -34,7 +34,6 @@ from typing import Literal
 import numpy as np
 
 from torchagent.genome import ACTIVATIONS, Activation, EdgeGene, Genome, NodeGene
-from torchagent.graph import reaches
 from torchagent.innovation import InnovationRegistry
 
 Topology = Literal["agent", "minimal"]
@@ -195,17 +194,26 @@ def mutate_weights(genome: Genome, rate: float, sigma: float, rng: np.random.Gen
 def add_edges(
     genome: Genome, rate: float, registry: InnovationRegistry, rng: np.random.Generator
 ) -> Genome:
-    """Edge addition (section II.F): per ordered node pair with probability ``rate``.
+    """Edge addition (section II.F): per source node with probability ``rate``.
 
-    The candidate pairs are every ``source -> target`` with the source not an output, the
-    target not an input or the bias, and ``source != target``. The hit pairs are applied in
-    the random order they were drawn (so neither of two conflicting pairs is favoured), each
-    skipped if the edge already exists or would close a cycle. A new edge gets a weight
-    from U[-1, 1] and the run's innovation number for its pair.
+    Every node that may start an edge (inputs, the bias, hidden nodes; not outputs) is hit
+    with probability ``rate``; a hit node gets one new outgoing edge to a target drawn
+    uniformly from the nodes it may still connect to: not an input or the bias, not
+    itself, not already its target, and not one that reaches it (which would close a
+    cycle). A node with no such target gets nothing. The hit nodes are served in the random
+    order they were drawn. The new edge has a weight from U[-1, 1] and the run's innovation
+    number for its pair.
+
+    The paper applies each mutation "for a given node/edge"; the authors' release draws
+    edge additions per node *pair*, whose count grows as the square of the network size.
+    With the rates under the controller of Eq. 11 that feeds back (more nodes, many more
+    new edges, more nodes split from them) and networks blow up to thousands of edges
+    within a few dozen generations on Acrobot. Per source node, additions grow linearly
+    with the size, like every other structural mutation.
 
     Args:
         genome: the parent.
-        rate: per-pair probability, in [0, 1].
+        rate: per-node probability, in [0, 1].
         registry: the run's innovation registry (new pairs are registered in it).
         rng: the random generator.
 
@@ -217,50 +225,45 @@ def add_edges(
     """
     _check_rate(rate)
     _check_registry(genome, registry)
-    n_src_fixed = genome.n_inputs + 1  # inputs and bias: sources only
-    n_out = genome.n_outputs
-    n_tgt = len(genome.nodes) - n_src_fixed  # outputs and hidden nodes
-    n_hidden = n_tgt - n_out
-    n_fixed_pairs = n_src_fixed * n_tgt
-    # Hidden sources have one target fewer: themselves.
-    picks = _pick(rng, n_fixed_pairs + n_hidden * (n_tgt - 1), rate)
+    n_fixed = genome.n_inputs + 1  # inputs and bias: sources only
+    ids = list(genome.nodes)  # sorted: inputs, bias, outputs, hidden
+    first_hidden = genome.first_hidden_id
+    sources = ids[:n_fixed] + ids[first_hidden:]
+    picks = _pick(rng, len(sources), rate)
     if not picks:
         return genome
-    weights: list[float] = rng.uniform(-1.0, 1.0, len(picks)).tolist()
-    targets = list(genome.nodes)[n_src_fixed:]  # sorted ids: outputs, then hidden nodes
-    first_hidden = genome.first_hidden_id
+    targets = ids[n_fixed:]  # outputs and hidden nodes
     edges = dict(genome.edges)
-    pairs = {(e.source, e.target) for e in edges.values()}
-    adj: dict[int, list[int]] | None = None
+    out: dict[int, set[int]] = {}
+    parents: dict[int, list[int]] = {}
+    for e in edges.values():
+        out.setdefault(e.source, set()).add(e.target)
+        parents.setdefault(e.target, []).append(e.source)
     top = max(genome.edges, default=-1)
     in_order = True
     added = False
-    for p, w in zip(picks, weights, strict=True):
-        if p < n_fixed_pairs:
-            s, t = p // n_tgt, targets[p % n_tgt]  # fixed ids are 0..n_inputs
-        else:
-            row, col = divmod(p - n_fixed_pairs, n_tgt - 1)
-            if col >= n_out + row:  # skip the hidden source's own column
-                col += 1
-            s, t = targets[n_out + row], targets[col]
-        if (s, t) in pairs:
+    for p in picks:
+        s = sources[p]
+        blocked = out.get(s, set())
+        if s >= first_hidden:
+            # Nodes that reach s (its ancestors) and s itself would close a cycle.
+            seen, stack = {s}, [s]
+            while stack:
+                for u in parents.get(stack.pop(), ()):
+                    if u not in seen:
+                        seen.add(u)
+                        stack.append(u)
+            blocked = blocked | seen
+        free = [t for t in targets if t not in blocked]
+        if not free:
             continue
-        # Only hidden -> hidden can close a cycle: nothing reaches an input or the bias,
-        # and an output reaches nothing.
-        if s >= first_hidden and t >= first_hidden:
-            if adj is None:
-                adj = {}
-                for e in edges.values():
-                    adj.setdefault(e.source, []).append(e.target)
-            if reaches(adj, t, s):
-                continue
+        t = free[int(rng.integers(len(free)))]
         innov = registry.edge(s, t)
         if innov in edges:  # the number is another edge's in a genome the registry never saw
             continue
-        edges[innov] = EdgeGene(s, t, w, innov)
-        pairs.add((s, t))
-        if adj is not None:
-            adj.setdefault(s, []).append(t)
+        edges[innov] = EdgeGene(s, t, float(rng.uniform(-1.0, 1.0)), innov)
+        out.setdefault(s, set()).add(t)
+        parents.setdefault(t, []).append(s)
         added = True
         if innov > top:
             top = innov
