@@ -129,6 +129,15 @@ def test_eq11_raises_rates_when_the_average_catches_up() -> None:
     }
 
 
+def test_eq11_clip_bounds_the_step_of_a_stalled_best() -> None:
+    # I_be = 0.01, I_av = 5: the literal exponent is -0.1 (0.01 - 5) / 0.01 = 49.9, which
+    # pins the rate to its bound; clipped to 1 the rate grows by e^{0.1} only.
+    literal = adaptation.update_mutation_rates({"weight": 0.1}, 0.01, 5.0, 0.1, BOUNDS)
+    assert literal["weight"] == 0.2
+    clipped = adaptation.update_mutation_rates({"weight": 0.1}, 0.01, 5.0, 0.1, BOUNDS, clip=1.0)
+    assert clipped["weight"] == pytest.approx(0.1 * math.exp(0.1))
+
+
 def test_eq11_leaves_rates_alone_without_improvement_or_gain() -> None:
     rates = {"weight": 0.1, "add_node": 0.01}
     assert adaptation.update_mutation_rates(rates, 0.0, 3.0, 0.1, BOUNDS) == rates

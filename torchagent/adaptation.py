@@ -162,6 +162,7 @@ def update_mutation_rates(
     i_av: float,
     k_i: float,
     bounds: Mapping[str, tuple[float, float]],
+    clip: float = 0.0,
 ) -> dict[str, float]:
     """Eq. 11 on every rate: ``mu_t = mu_{t-1} exp(-K_I (I_be - I_av) / I_be)``, clamped.
 
@@ -175,6 +176,9 @@ def update_mutation_rates(
         i_be, i_av: the improvement metrics of the best and the average fitness.
         k_i: the gain K_I (0 turns the controller off).
         bounds: the clamp interval of every rate, by name.
+        clip: when > 0, the relative difference ``(I_be - I_av) / I_be`` is clipped to
+            ``[-clip, clip]`` (config.improvement_clip): a stalled best (I_be near 0)
+            would otherwise send every rate to its upper bound in one step.
 
     Returns:
         The new rates, same keys.
@@ -184,7 +188,10 @@ def update_mutation_rates(
     """
     factor = 1.0
     if i_be > 0 and math.isfinite(i_be) and math.isfinite(i_av):
-        factor = math.exp(min(-k_i * (i_be - i_av) / i_be, 700.0))
+        rel = (i_be - i_av) / i_be
+        if clip > 0:
+            rel = min(max(rel, -clip), clip)
+        factor = math.exp(min(-k_i * rel, 700.0))
     out = {}
     for name, mu in rates.items():
         lo, hi = bounds[name]

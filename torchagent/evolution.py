@@ -527,7 +527,9 @@ class Agent:
         st.mean_history.append(_finite_mean(fit))
         i_be = adaptation.improvement_metric(st.best_history, c.alpha_i)
         i_av = adaptation.improvement_metric(st.mean_history, c.alpha_i)
-        st.rates = adaptation.update_mutation_rates(st.rates, i_be, i_av, c.k_i, c.rate_bounds())
+        st.rates = adaptation.update_mutation_rates(
+            st.rates, i_be, i_av, c.k_i, c.rate_bounds(), clip=c.improvement_clip
+        )
         self._update_champion()
         st.phase = "stage1"
         self._timings["controllers"] = time.perf_counter() - t0
