@@ -37,12 +37,51 @@ def _xor(**_: Any) -> Problem:
     return XOR()
 
 
+def _env(env_id: str) -> Callable[..., Problem]:
+    def make(**kwargs: Any) -> Problem:
+        from problems.control import make_problem
+
+        return make_problem(env_id, **kwargs)
+
+    return make
+
+
 _SPECS: dict[str, ProblemSpec] = {
     "xor": ProblemSpec(
         "xor",
         "XOR, the classic NEAT check (stateless, so memory is off)",
         _xor,
         {"population_size": 150, "generations": 100, "memory": False},
+    ),
+    "acrobot": ProblemSpec(
+        "acrobot",
+        "Acrobot-v1, swing the tip above the bar (paper IV; -100 counts as solved)",
+        _env("Acrobot-v1"),
+        {"population_size": 200, "generations": 50},
+    ),
+    "mountain_car": ProblemSpec(
+        "mountain_car",
+        "MountainCarContinuous-v0, drive up the hill with little energy (paper IV)",
+        _env("MountainCarContinuous-v0"),
+        {"population_size": 200, "generations": 50},
+    ),
+    "mountain_car_discrete": ProblemSpec(
+        "mountain_car_discrete",
+        "MountainCar-v0, the discrete-action hill climb",
+        _env("MountainCar-v0"),
+        {"population_size": 200, "generations": 50},
+    ),
+    "cartpole": ProblemSpec(
+        "cartpole",
+        "CartPole-v1, balance the pole for 500 steps",
+        _env("CartPole-v1"),
+        {"population_size": 100, "generations": 30},
+    ),
+    "pendulum": ProblemSpec(
+        "pendulum",
+        "Pendulum-v1, swing up and hold",
+        _env("Pendulum-v1"),
+        {"population_size": 200, "generations": 50},
     ),
 }
 
@@ -67,11 +106,25 @@ def get(name: str) -> ProblemSpec:
     """The problem called ``name``.
 
     Raises:
-        ValueError: no such problem (the message lists the known ones).
+        ValueError: no such problem (the message lists the known ones). Any registered
+            Gymnasium env id is also accepted, with the library's default config.
     """
+    spec = _SPECS.get(name)
+    if spec is not None:
+        return spec
+    if _is_env_id(name):
+        return ProblemSpec(name, f"Gymnasium env {name}", _env(name))
+    raise ValueError(
+        f"unknown problem {name!r}; known problems: {', '.join(names())}, "
+        "or any registered Gymnasium env id"
+    )
+
+
+def _is_env_id(name: str) -> bool:
+    import gymnasium
+
     try:
-        return _SPECS[name]
-    except KeyError:
-        raise ValueError(
-            f"unknown problem {name!r}; known problems: {', '.join(names())}"
-        ) from None
+        gymnasium.spec(name)
+    except Exception:  # gymnasium raises several error types for unknown ids
+        return False
+    return True

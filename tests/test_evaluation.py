@@ -1,0 +1,172 @@
+"""Batched evaluation: action and observation maps, the rollout engine against a
+one-genome-at-a-time loop over Gymnasium's own env, and the progressive fitness of Eq. 13."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium
+import numpy as np
+import pytest
+import torch
+from gymnasium import spaces
+
+from problems.control import make_problem
+from torchagent.evaluation import (
+    ActionMap,
+    EpisodicProblem,
+    ObservationScaler,
+    passes,
+    progressive_fitness,
+)
+from torchagent.genome import Genome
+from torchagent.innovation import InnovationRegistry
+from torchagent.operators import initial_population
+from torchagent.reference import ReferenceNetwork
+
+
+def test_action_map_argmax_and_box_scaling() -> None:
+    disc = ActionMap(spaces.Discrete(3, start=1))
+    y = np.array([[0.1, 0.7, 0.2], [0.5, 0.5, 0.1]])
+    assert disc(y).tolist() == [2, 1]  # start + argmax, ties to the lowest index
+    box = ActionMap(spaces.Box(np.array([-2.0, 0.0]), np.array([2.0, 1.0]), dtype=np.float64))
+    # low + y (high - low): -2 + 0.25 * 4 = -1, 0 + 0.5 * 1 = 0.5.
+    assert box(np.array([[0.25, 0.5]])).tolist() == [[-1.0, 0.5]]
+    with pytest.raises(ValueError, match="neither Discrete nor Box"):
+        ActionMap(spaces.MultiBinary(3))
+
+
+def test_observation_scaler_maps_finite_bounds_to_unit_interval() -> None:
+    space = spaces.Box(np.array([-1.2, -np.inf]), np.array([0.6, np.inf]), dtype=np.float64)
+    scale = ObservationScaler(space)
+    # 2 (x - low) / (high - low) - 1: -1.2 -> -1, 0.6 -> 1, -0.3 -> 0; infinite: unchanged.
+    out = scale(np.array([[-1.2, 5.0], [0.6, -3.0], [-0.3, 0.0]]))
+    assert out[:, 0] == pytest.approx([-1.0, 1.0, 0.0])
+    assert out[:, 1].tolist() == [5.0, -3.0, 0.0]
+    with pytest.raises(ValueError, match="1-D Box"):
+        ObservationScaler(spaces.Discrete(4))
+
+
+def test_progressive_fitness_counts_skipped_scenarios_at_most_the_worst_score() -> None:
+    rewards = np.array([[10.0, 20.0, 0.0], [-50.0, -10.0, 0.0], [30.0, 0.0, 0.0]])
+    played = np.array([[True, True, False], [True, True, False], [True, False, False]])
+    fit = progressive_fitness(rewards, played, 3)
+    # Positive rewards: skipped count 0 (Eq. 13): (10 + 20) / 3 = 10; 30 / 3 = 10.
+    # Negative: the skipped one counts the worst played (-50): (-50 - 10 - 50) / 3.
+    assert fit.tolist() == pytest.approx([10.0, -110.0 / 3, 10.0])
+
+
+def test_stopping_early_never_beats_playing_on_at_the_worst_score() -> None:
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        n_s = int(rng.integers(1, 6))
+        r = rng.normal(0, 100, (1, n_s))
+        k = int(rng.integers(1, n_s + 1))
+        played = np.zeros((1, n_s), bool)
+        played[0, :k] = True
+        worst = r[0, :k].min()
+        full = r.copy()
+        full[0, k:] = worst
+        assert progressive_fitness(r, played, n_s)[0] <= (
+            progressive_fitness(full, np.ones_like(played), n_s)[0] + 1e-9
+        )
+
+
+def test_pass_thresholds() -> None:
+    # F* >= 0: at least 0.8 F*; F* < 0: at least 1.25 F*.
+    assert passes(np.array([79.0, 80.0]), 100.0).tolist() == [False, True]
+    assert passes(np.array([-126.0, -125.0]), -100.0).tolist() == [False, True]
+
+
+def population(n: int, n_in: int, n_out: int, seed: int = 0) -> list[Genome]:
+    reg = InnovationRegistry(n_in, n_out)
+    return initial_population(n, n_in, n_out, reg, np.random.default_rng(seed))
+
+
+def one_at_a_time(genome: Genome, env_id: str, seed: int) -> tuple[float, int]:
+    """The reference: Gymnasium's own env, the pure-Python network, one genome."""
+    env = gymnasium.make(env_id)
+    obs, _ = env.reset(seed=seed)
+    net = ReferenceNetwork(genome)
+    scaler = ObservationScaler(env.observation_space)
+    actions = ActionMap(env.action_space)
+    total, steps, done = 0.0, 0, False
+    while not done:
+        y = np.array([net.step(scaler(obs[None])[0].tolist())])
+        obs, reward, term, trunc, _ = env.step(actions(y)[0])
+        total += float(reward)
+        steps += 1
+        done = term or trunc
+    env.close()
+    return total, steps
+
+
+@pytest.mark.parametrize("env_id", ["Acrobot-v1", "MountainCarContinuous-v0", "CartPole-v1"])
+def test_batched_full_evaluation_equals_one_genome_at_a_time(env_id: str) -> None:
+    probe = gymnasium.make(env_id)
+    n_in = probe.observation_space.shape[0]
+    act = probe.action_space
+    n_out = act.n if isinstance(act, spaces.Discrete) else act.shape[0]
+    genomes = population(6, n_in, int(n_out))
+    problem = make_problem(env_id, scenarios=2, progressive=False, dtype=torch.float64)
+    state: dict = {}
+    ev = problem.evaluate(genomes, np.random.default_rng(3), state)
+    seeds = state["scenario_seeds"]
+    assert len(seeds) == 2
+    expected, steps = [], 0
+    for g in genomes:
+        runs = [one_at_a_time(g, env_id, s) for s in seeds]
+        expected.append(sum(r for r, _ in runs) / 2)
+        steps += sum(n for _, n in runs)
+    assert ev.fitness == pytest.approx(expected, rel=1e-9, abs=1e-9)
+    assert ev.episodes == 12 and ev.env_steps == steps
+    assert state["best_rewards"] == pytest.approx(
+        [max(one_at_a_time(g, env_id, s)[0] for g in genomes) for s in seeds]
+    )
+
+
+def test_progressive_evaluation_stops_genomes_below_the_threshold() -> None:
+    genomes = population(12, 6, 3, seed=1)
+    problem = make_problem("Acrobot-v1", scenarios=3, dtype=torch.float64)
+    state: dict = {}
+    ev = problem.evaluate(genomes, np.random.default_rng(5), state)
+    seeds = state["scenario_seeds"]
+    rewards = np.array([[one_at_a_time(g, "Acrobot-v1", s)[0] for s in seeds] for g in genomes])
+    # Replay the rule by hand: everyone plays 1; F*_j is the best reward so far on j.
+    active = list(range(12))
+    played = np.zeros_like(rewards, bool)
+    episodes = 0
+    for j in range(3):
+        played[active, j] = True
+        episodes += len(active)
+        best = rewards[active, j].max()
+        thr = 0.8 * best if best >= 0 else 1.25 * best
+        active = [i for i in active if rewards[i, j] >= thr]
+    assert ev.episodes == episodes < 36  # some genomes were stopped
+    assert ev.fitness == pytest.approx(progressive_fitness(rewards, played, 3).tolist())
+    # The seeds stay fixed for the run; F* only improves.
+    before = list(state["best_rewards"])
+    problem.evaluate(genomes[:4], np.random.default_rng(99), state)
+    assert state["scenario_seeds"] == seeds
+    assert all(a >= b for a, b in zip(state["best_rewards"], before, strict=True))
+
+
+def test_numba_and_torch_backends_give_the_same_fitness() -> None:
+    genomes = population(8, 6, 3, seed=2)
+    out = []
+    for backend in ("numba", "torch"):
+        problem = make_problem("Acrobot-v1", scenarios=2, backend=backend, dtype=torch.float64)
+        out.append(problem.evaluate(genomes, np.random.default_rng(0), {}).fitness)
+    assert out[0] == pytest.approx(out[1], rel=1e-12)
+
+
+def test_bad_problem_settings_are_refused() -> None:
+    with pytest.raises(ValueError, match="scenarios"):
+        make_problem("Acrobot-v1", scenarios=0)
+    with pytest.raises(ValueError, match="threshold"):
+        make_problem("Acrobot-v1", threshold=1.5)
+    problem = make_problem("Acrobot-v1")
+    assert isinstance(problem, EpisodicProblem)
+    assert (problem.n_inputs, problem.n_outputs) == (6, 3)
+    assert problem.evaluate([], np.random.default_rng(0), {}).fitness == []
+    assert not math.isnan(problem.threshold)

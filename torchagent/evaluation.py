@@ -1,0 +1,331 @@
+"""Evaluating a whole population on episodic control tasks (paper section IV.A.1).
+
+A population is compiled into one :class:`~torchagent.nn.population.PopulationNet` and
+played on one batch of environments (B = genomes x scenarios of the round); nothing loops
+over genomes in Python. The pieces:
+
+* :class:`ActionMap`: network outputs in [0, 1] to actions (argmax for ``Discrete``,
+  ``low + y (high - low)`` for ``Box``).
+* :class:`ObservationScaler`: observations to [-1, 1] on every dimension whose bounds are
+  finite (the others pass unchanged).
+* :func:`rollout`: one episode per row, no auto-reset, finished rows masked out, env steps
+  and episodes counted exactly.
+* :class:`EpisodicProblem`: the :class:`~torchagent.evolution.Problem` of a batched env,
+  with the progressive multi-scenario fitness of Eq. 13.
+
+The batched environment is anything with the interface of
+``problems.classic_control.make_batched`` (see :class:`BatchedEnv`); this module knows
+no particular task.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal, Protocol
+
+import numpy as np
+import torch
+from gymnasium import spaces
+
+from torchagent.evolution import Evaluation
+from torchagent.genome import Genome
+from torchagent.nn.population import PopulationNet
+
+
+class BatchedEnv(Protocol):
+    """``num_envs`` copies of one task stepped together, without auto-reset."""
+
+    num_envs: int
+    observation_space: spaces.Space[Any]
+    action_space: spaces.Space[Any]
+
+    def reset(self, seed: Sequence[int] | None = None, mask: Any = None) -> Any:
+        """Observations ``(num_envs, obs_dim)`` after resetting copy ``i`` with ``seed[i]``."""
+        ...
+
+    def step(self, actions: Any) -> tuple[Any, Any, Any, Any]:
+        """``(obs, reward, terminated, truncated)``, each of leading size ``num_envs``."""
+        ...
+
+
+EnvFactory = Callable[[int], BatchedEnv]
+
+
+# ------------------------------------------------------------------ action / observation
+class ActionMap:
+    """Network outputs in [0, 1] to the actions a Gymnasium space takes.
+
+    ``Discrete(n, start)``: one output per action, the action is ``start + argmax`` (ties
+    to the lowest index). ``Box``: one output per action dimension, ``low + y (high - low)``
+    (a dimension without two finite bounds gets ``2 y - 1``).
+
+    Raises:
+        ValueError: any other space, or a Box of more than one dimension.
+    """
+
+    def __init__(self, space: spaces.Space[Any]) -> None:
+        self.space = space
+        if isinstance(space, spaces.Discrete):
+            self.kind = "discrete"
+            self.n_outputs = int(space.n)
+            self.start = int(space.start)
+        elif isinstance(space, spaces.Box):
+            if len(space.shape) != 1:
+                raise ValueError(f"only 1-D Box action spaces are supported, got {space}")
+            self.kind = "box"
+            self.n_outputs = int(space.shape[0])
+            low = np.asarray(space.low, dtype=np.float64)
+            high = np.asarray(space.high, dtype=np.float64)
+            both = np.isfinite(low) & np.isfinite(high)
+            self.offset = np.where(both, low, -1.0)
+            self.scale = np.where(both, high - low, 2.0)
+            self.dtype = space.dtype
+        else:
+            raise ValueError(
+                f"action space {space} is neither Discrete nor Box; torchagent cannot map "
+                "network outputs to it"
+            )
+
+    def __call__(self, y: np.ndarray) -> np.ndarray:
+        """Actions for outputs ``y`` of shape ``(B, n_outputs)``."""
+        if self.kind == "discrete":
+            return (np.argmax(y, axis=1) + self.start).astype(np.int64)
+        return (self.offset + y * self.scale).astype(self.dtype)
+
+
+class ObservationScaler:
+    """Observations to [-1, 1]: ``2 (x - low) / (high - low) - 1`` on each dimension with
+    finite bounds; dimensions with an infinite bound are passed unchanged.
+
+    Raises:
+        ValueError: a space that is not a 1-D Box.
+    """
+
+    def __init__(self, space: spaces.Space[Any]) -> None:
+        if not isinstance(space, spaces.Box) or len(space.shape) != 1:
+            raise ValueError(f"the observation space must be a 1-D Box, got {space}")
+        low = np.asarray(space.low, dtype=np.float64)
+        high = np.asarray(space.high, dtype=np.float64)
+        finite = np.isfinite(low) & np.isfinite(high) & (high > low)
+        self.n_inputs = int(space.shape[0])
+        self.scale = np.where(finite, 2.0 / np.where(finite, high - low, 1.0), 1.0)
+        self.shift = np.where(finite, -low * self.scale - 1.0, 0.0)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return np.asarray(obs, dtype=np.float64) * self.scale + self.shift
+
+
+# ----------------------------------------------------------------------------- rollout
+@dataclass
+class Rollout:
+    """What :func:`rollout` measured.
+
+    Attributes:
+        returns: ``(B,)`` the undiscounted return of every row's episode.
+        steps: ``(B,)`` the steps every row's episode took.
+    """
+
+    returns: np.ndarray
+    steps: np.ndarray
+
+    @property
+    def env_steps(self) -> int:
+        return int(self.steps.sum())
+
+
+def rollout(
+    net: PopulationNet,
+    env: BatchedEnv,
+    seeds: Sequence[int],
+    actions: ActionMap,
+    observations: ObservationScaler,
+    max_steps: int | None = None,
+) -> Rollout:
+    """Play one episode on every row: row ``b`` is genome ``b // E`` of ``net`` on copy
+    ``b`` of ``env``, reset with ``seeds[b]``.
+
+    The environment does not auto-reset; a row whose episode ended (terminated or
+    truncated) stops counting (its later rewards and steps are masked; the env may go on
+    stepping it). The loop ends when every row has ended, or after ``max_steps`` steps.
+
+    Raises:
+        ValueError: the sizes of ``net``, ``env`` and ``seeds`` disagree.
+    """
+    b = net.batch_size
+    if env.num_envs != b or len(seeds) != b:
+        raise ValueError(
+            f"the net has {b} rows, the env {env.num_envs} copies and {len(seeds)} seeds"
+        )
+    obs = np.asarray(env.reset(seed=list(seeds)))
+    net.reset_state()
+    returns = np.zeros(b)
+    steps = np.zeros(b, dtype=np.int64)
+    alive = np.ones(b, dtype=bool)
+    t = 0
+    with torch.no_grad():
+        while alive.any() and (max_steps is None or t < max_steps):
+            y = net(observations(obs))
+            obs, reward, terminated, truncated = env.step(actions(y))
+            obs = np.asarray(obs)
+            returns += np.where(alive, np.asarray(reward, dtype=np.float64), 0.0)
+            steps += alive
+            alive &= ~(np.asarray(terminated) | np.asarray(truncated))
+            t += 1
+    return Rollout(returns, steps)
+
+
+# ------------------------------------------------------------------ progressive fitness
+def progressive_fitness(rewards: np.ndarray, played: np.ndarray, n_scenarios: int) -> np.ndarray:
+    """Eq. 13 with a floor that keeps early stopping from paying.
+
+    ``F = (sum of the played scenarios' rewards + (N_s - N_p) min(0, worst played)) / N_s``:
+    a skipped scenario counts 0 (Eq. 13 as written) unless the genome's worst played reward
+    is negative, when it counts that. Eq. 13 taken literally would let a genome with
+    negative rewards score better by being stopped earlier; with the floor, stopping never
+    scores above playing every skipped scenario at the genome's worst played score.
+
+    Args:
+        rewards: ``(G, N_s)`` rewards, read where ``played``.
+        played: ``(G, N_s)`` which scenarios each genome played (at least the first).
+        n_scenarios: N_s.
+
+    Returns:
+        ``(G,)`` fitness.
+    """
+    r = np.where(played, rewards, 0.0)
+    worst = np.where(played, rewards, np.inf).min(axis=1)
+    skipped = n_scenarios - played.sum(axis=1)
+    return (r.sum(axis=1) + skipped * np.minimum(0.0, worst)) / n_scenarios
+
+
+def passes(rewards: np.ndarray, best: float, ratio: float = 0.8) -> np.ndarray:
+    """Whether each reward earns the next scenario (section IV.A.1): at least ``ratio F*``
+    when ``F* >= 0``, at least ``F* / ratio`` when ``F* < 0`` (1.25 F* for 0.8)."""
+    threshold = ratio * best if best >= 0 else best / ratio
+    return np.asarray(rewards) >= threshold
+
+
+class EpisodicProblem:
+    """A batched episodic task as an AGENT :class:`~torchagent.evolution.Problem`, with
+    the progressive multi-scenario fitness of Eq. 13.
+
+    ``scenarios`` (N_s) reset seeds are drawn once per run from the run's generator and kept
+    in the run's problem state (so in every checkpoint). Progressive mode: every genome
+    plays scenario 1; after scenario j a genome goes on to scenario j + 1 only if its reward
+    passes :func:`passes` against F*_j, the best reward any genome has reached on scenario j
+    so far in the run (this round included); each round (one scenario, every genome still
+    in) runs as one batch. Full mode (``progressive=False``) plays every scenario, all in
+    one batch. Fitness: :func:`progressive_fitness`.
+
+    Args:
+        make_env: builds a batched env of a given number of copies.
+        observation_space, action_space: the single env's spaces.
+        scenarios: N_s >= 1.
+        progressive: progressive (True) or full evaluation.
+        threshold: the pass ratio (0.8 in the paper).
+        backend, dtype, threads: the PopulationNet settings (``"auto"``: numba on CPU).
+        max_steps: a cap on episode length (None: the env's own time limit).
+        name: for messages and reports.
+
+    Raises:
+        ValueError: bad spaces or settings.
+    """
+
+    def __init__(
+        self,
+        make_env: EnvFactory,
+        observation_space: spaces.Space[Any],
+        action_space: spaces.Space[Any],
+        *,
+        scenarios: int = 5,
+        progressive: bool = True,
+        threshold: float = 0.8,
+        backend: Literal["auto", "torch", "numba"] = "auto",
+        dtype: torch.dtype = torch.float32,
+        threads: int | None = 1,
+        max_steps: int | None = None,
+        name: str = "episodic",
+    ) -> None:
+        if scenarios < 1:
+            raise ValueError(f"scenarios must be >= 1, got {scenarios}")
+        if not 0 < threshold <= 1:
+            raise ValueError(f"threshold must be in (0, 1], got {threshold}")
+        self.make_env = make_env
+        self.actions = ActionMap(action_space)
+        self.observations = ObservationScaler(observation_space)
+        self.n_inputs = self.observations.n_inputs
+        self.n_outputs = self.actions.n_outputs
+        self.scenarios = scenarios
+        self.progressive = progressive
+        self.threshold = threshold
+        self.backend = backend
+        self.dtype = dtype
+        self.threads = threads
+        self.max_steps = max_steps
+        self.name = name
+
+    def scenario_seeds(self, rng: np.random.Generator, state: dict[str, Any]) -> list[int]:
+        """The run's N_s scenario seeds, drawn from ``rng`` on first use."""
+        seeds = state.get("scenario_seeds")
+        if seeds is None or len(seeds) != self.scenarios:
+            seeds = [int(s) for s in rng.integers(0, 2**31 - 1, self.scenarios)]
+            state["scenario_seeds"] = seeds
+            state["best_rewards"] = [-math.inf] * self.scenarios
+        return list(seeds)
+
+    def _play(self, genomes: Sequence[Genome], seeds: Sequence[int]) -> Rollout:
+        """Every genome on every seed: rows genome-major, ``len(seeds)`` rows per genome."""
+        e = len(seeds)
+        net = PopulationNet(
+            genomes, e, backend=self.backend, dtype=self.dtype, threads=self.threads
+        )
+        env = self.make_env(len(genomes) * e)
+        try:
+            return rollout(
+                net,
+                env,
+                list(seeds) * len(genomes),
+                self.actions,
+                self.observations,
+                self.max_steps,
+            )
+        finally:
+            close = getattr(env, "close", None)
+            if close is not None:
+                close()
+
+    def evaluate(
+        self, genomes: Sequence[Genome], rng: np.random.Generator, state: dict[str, Any]
+    ) -> Evaluation:
+        """Fitness of every genome (see the class docstring)."""
+        g = len(genomes)
+        if g == 0:
+            return Evaluation([])
+        seeds = self.scenario_seeds(rng, state)
+        best = [float(b) for b in state["best_rewards"]]
+        rewards = np.zeros((g, self.scenarios))
+        played = np.zeros((g, self.scenarios), dtype=bool)
+        episodes = env_steps = 0
+        if not self.progressive:
+            out = self._play(genomes, seeds)
+            rewards[:] = out.returns.reshape(g, self.scenarios)
+            played[:] = True
+            episodes, env_steps = g * self.scenarios, out.env_steps
+            best = np.maximum(best, rewards.max(axis=0)).tolist()
+        else:
+            active = np.arange(g)
+            for j in range(self.scenarios):
+                if active.size == 0:
+                    break
+                out = self._play([genomes[int(i)] for i in active], [seeds[j]])
+                rewards[active, j] = out.returns
+                played[active, j] = True
+                episodes += active.size
+                env_steps += out.env_steps
+                best[j] = max(best[j], float(out.returns.max()))
+                active = active[passes(out.returns, best[j], self.threshold)]
+        state["best_rewards"] = best
+        fitness = progressive_fitness(rewards, played, self.scenarios)
+        return Evaluation(fitness.tolist(), episodes=episodes, env_steps=env_steps)
