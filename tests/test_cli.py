@@ -123,3 +123,43 @@ def test_corrupt_checkpoint_fails_resume_cleanly(tmp_path: Path) -> None:
     latest.write_bytes(latest.read_bytes()[:100])
     out = cli("resume", run_dir, "--generations", "2", "--quiet")
     assert out.returncode == 2 and "corrupt or truncated checkpoint" in out.stderr
+
+
+def test_run_acrobot_on_a_tiny_budget(tmp_path: Path) -> None:
+    run_dir = tmp_path / "acro"
+    out = cli(
+        "run",
+        "acrobot",
+        "--generations",
+        "2",
+        "--pop-size",
+        "12",
+        "--scenarios",
+        "2",
+        "--run-dir",
+        run_dir,
+        "--quiet",
+    )
+    assert out.returncode == 0, out.stderr
+    state = load_checkpoint(run_dir / "checkpoints" / "latest.pt")
+    assert state.config.scenarios == 2 and len(state.problem_state["scenario_seeds"]) == 2
+    assert state.episodes > 0 and state.env_steps >= state.episodes
+    # Acrobot returns lie in [-500, 0].
+    assert -500.0 <= state.champion.fitness <= 0.0  # type: ignore[union-attr]
+
+
+def test_any_gymnasium_env_id_runs(tmp_path: Path) -> None:
+    out = cli(
+        "run",
+        "CartPole-v1",
+        "--generations",
+        "1",
+        "--pop-size",
+        "6",
+        "--scenarios",
+        "1",
+        "--run-dir",
+        tmp_path / "cp",
+        "--quiet",
+    )
+    assert out.returncode == 0, out.stderr

@@ -177,6 +177,17 @@ def _load_spec(name: str) -> Any:
         raise CLIError(str(err)) from None
 
 
+def _make_problem(spec: Any, config: AgentConfig) -> Any:
+    try:
+        return spec.make(
+            scenarios=config.scenarios,
+            progressive=config.progressive,
+            threshold=config.progress_threshold,
+        )
+    except ValueError as err:
+        raise CLIError(f"cannot set up {spec.name}: {err}") from None
+
+
 def _evolve(agent: Agent, root: Path, generations: int, quiet: bool) -> None:
     target = generations
     progress = Progress(target, agent.state.generation, not quiet)
@@ -205,6 +216,10 @@ def cmd_run(args: argparse.Namespace) -> None:
         overrides["population_size"] = args.pop_size
     if args.generations is not None:
         overrides["generations"] = args.generations
+    if args.scenarios is not None:
+        overrides["scenarios"] = args.scenarios
+    if args.full_evaluation:
+        overrides["progressive"] = False
     config = resolve_config(spec.config, args.config, overrides)
     root = args.run_dir or Path("runs") / f"{spec.name}-seed{args.seed}"
     if root.exists() and any(root.iterdir()):
@@ -212,10 +227,10 @@ def cmd_run(args: argparse.Namespace) -> None:
             f"run directory {root} already exists and is not empty; continue it with "
             f"'torchagent resume {root}' or choose another --run-dir"
         )
-    problem = spec.make()
+    run_settings = {"problem": spec.name, "seed": args.seed}
+    problem = _make_problem(spec, config)
     agent = Agent(problem, config, seed=args.seed)
     root.mkdir(parents=True, exist_ok=True)
-    run_settings = {"problem": spec.name, "seed": args.seed}
     atomic_write_text(root / "config.toml", config_toml(run_settings, config))
     _evolve(agent, root, config.generations, args.quiet)
 
@@ -233,7 +248,9 @@ def cmd_resume(args: argparse.Namespace) -> None:
         raise CLIError(f"{root}/config.toml has no [run] problem")
     spec = _load_spec(name)
     try:
-        agent = Agent.resume(root / "checkpoints" / "latest.pt", spec.make())
+        config = resolve_config({}, None, settings.get("config", {}))
+        problem = _make_problem(spec, config)
+        agent = Agent.resume(root / "checkpoints" / "latest.pt", problem)
     except (FileNotFoundError, ValueError) as err:
         raise CLIError(str(err)) from None
     target = args.generations or agent.state.config.generations
@@ -262,6 +279,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--config", type=Path, help="a TOML file with a [config] table")
     run.add_argument(
         "--set", action="append", metavar="KEY=VALUE", help="override any AgentConfig field"
+    )
+    run.add_argument(
+        "--scenarios", type=int, help="scenarios per evaluation, N_s (config default 5)"
+    )
+    run.add_argument(
+        "--full-evaluation",
+        action="store_true",
+        help="play every scenario (default: progressive, Eq. 13)",
     )
     run.add_argument("--run-dir", type=Path, help="where to write (default runs/NAME-seedS)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
