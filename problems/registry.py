@@ -116,7 +116,7 @@ def get(name: str) -> ProblemSpec:
         return ProblemSpec(name, f"Gymnasium env {name}", _env(name))
     raise ValueError(
         f"unknown problem {name!r}; known problems: {', '.join(names())}, "
-        "or any registered Gymnasium env id"
+        "or any registered Gymnasium env id (run 'torchagent problems' to list them)"
     )
 
 

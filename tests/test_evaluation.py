@@ -170,3 +170,54 @@ def test_bad_problem_settings_are_refused() -> None:
     assert (problem.n_inputs, problem.n_outputs) == (6, 3)
     assert problem.evaluate([], np.random.default_rng(0), {}).fitness == []
     assert not math.isnan(problem.threshold)
+
+
+class FaultyEnv:
+    """Ten steps of reward 1 per copy; copy 1 returns a NaN reward at its 4th step and
+    copy 2 an infinite observation after its 6th."""
+
+    observation_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float64)
+    action_space = spaces.Discrete(2)
+
+    def __init__(self, n: int) -> None:
+        self.num_envs = n
+        self.t = 0
+
+    def reset(self, seed: list[int] | None = None, mask: object = None) -> np.ndarray:
+        self.t = 0
+        return np.zeros((self.num_envs, 2))
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, ...]:
+        self.t += 1
+        obs = np.zeros((self.num_envs, 2))
+        reward = np.ones(self.num_envs)
+        if self.t == 4 and self.num_envs > 1:
+            reward[1] = np.nan
+        if self.t == 6 and self.num_envs > 2:
+            obs[2, 0] = np.inf
+        done = np.full(self.num_envs, self.t >= 10)
+        return obs, reward, done, np.zeros(self.num_envs, bool)
+
+
+def test_non_finite_observation_or_reward_gives_the_worst_fitness_and_a_warning(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    problem = EpisodicProblem(
+        FaultyEnv,
+        FaultyEnv.observation_space,
+        FaultyEnv.action_space,
+        scenarios=1,
+        progressive=False,
+        name="Faulty-v0",
+    )
+    genomes = population(3, 2, 2)
+    state: dict = {}
+    with caplog.at_level("WARNING", logger="torchagent.evaluation"):
+        ev = problem.evaluate(genomes, np.random.default_rng(0), state)
+    assert ev.fitness[0] == 10.0 and ev.fitness[1] == -math.inf and ev.fitness[2] == -math.inf
+    seed = state["scenario_seeds"][0]
+    messages = [r.getMessage() for r in caplog.records]
+    assert any("Faulty-v0" in m and f"seed {seed}" in m and "reward" in m for m in messages)
+    assert any("Faulty-v0" in m and "observation" in m for m in messages)
+    # Steps count only while a row was alive: 10 + 4 + 6.
+    assert ev.env_steps == 20

@@ -20,6 +20,7 @@ no particular task.
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -51,6 +52,8 @@ class BatchedEnv(Protocol):
 
 
 EnvFactory = Callable[[int], BatchedEnv]
+
+logger = logging.getLogger("torchagent.evaluation")
 
 
 # ------------------------------------------------------------------ action / observation
@@ -142,6 +145,7 @@ def rollout(
     actions: ActionMap,
     observations: ObservationScaler,
     max_steps: int | None = None,
+    name: str = "env",
 ) -> Rollout:
     """Play one episode on every row: row ``b`` is genome ``b // E`` of ``net`` on copy
     ``b`` of ``env``, reset with ``seeds[b]``.
@@ -149,6 +153,9 @@ def rollout(
     The environment does not auto-reset; a row whose episode ended (terminated or
     truncated) stops counting (its later rewards and steps are masked; the env may go on
     stepping it). The loop ends when every row has ended, or after ``max_steps`` steps.
+    A row that meets a NaN or infinite observation or reward ends there with return
+    -inf (the worst fitness), and a warning naming ``name`` and the seed is logged; the
+    other rows go on.
 
     Raises:
         ValueError: the sizes of ``net``, ``env`` and ``seeds`` disagree.
@@ -158,22 +165,57 @@ def rollout(
         raise ValueError(
             f"the net has {b} rows, the env {env.num_envs} copies and {len(seeds)} seeds"
         )
-    obs = np.asarray(env.reset(seed=list(seeds)))
+    obs = np.asarray(env.reset(seed=list(seeds)), dtype=np.float64)
     net.reset_state()
     returns = np.zeros(b)
     steps = np.zeros(b, dtype=np.int64)
     alive = np.ones(b, dtype=bool)
+    failed = np.zeros(b, dtype=bool)
     t = 0
     with torch.no_grad():
-        while alive.any() and (max_steps is None or t < max_steps):
+        while True:
+            bad = alive & ~np.isfinite(obs).all(axis=1)
+            if bad.any():
+                _fail(bad, failed, alive, returns, seeds, name, t, "observation")
+                obs = np.where(np.isfinite(obs), obs, 0.0)  # keep NaN out of the net
+            if not alive.any() or (max_steps is not None and t >= max_steps):
+                break
             y = net(observations(obs))
             obs, reward, terminated, truncated = env.step(actions(y))
-            obs = np.asarray(obs)
-            returns += np.where(alive, np.asarray(reward, dtype=np.float64), 0.0)
-            steps += alive
+            obs = np.asarray(obs, dtype=np.float64)
+            reward = np.asarray(reward, dtype=np.float64)
+            steps += alive  # the step that gave a bad reward was taken: it counts
+            bad = alive & ~np.isfinite(reward)
+            if bad.any():
+                _fail(bad, failed, alive, returns, seeds, name, t, "reward")
+            returns += np.where(alive, reward, 0.0)
             alive &= ~(np.asarray(terminated) | np.asarray(truncated))
             t += 1
+    returns[failed] = -np.inf
     return Rollout(returns, steps)
+
+
+def _fail(
+    bad: np.ndarray,
+    failed: np.ndarray,
+    alive: np.ndarray,
+    returns: np.ndarray,
+    seeds: Sequence[int],
+    name: str,
+    t: int,
+    what: str,
+) -> None:
+    for b in np.flatnonzero(bad):
+        logger.warning(
+            "%s (seed %d) gave a non-finite %s at step %d; that genome gets the worst fitness",
+            name,
+            seeds[b],
+            what,
+            t,
+        )
+    failed |= bad
+    alive &= ~bad
+    returns[bad] = 0.0
 
 
 # ------------------------------------------------------------------ progressive fitness
@@ -197,7 +239,9 @@ def progressive_fitness(rewards: np.ndarray, played: np.ndarray, n_scenarios: in
     r = np.where(played, rewards, 0.0)
     worst = np.where(played, rewards, np.inf).min(axis=1)
     skipped = n_scenarios - played.sum(axis=1)
-    return (r.sum(axis=1) + skipped * np.minimum(0.0, worst)) / n_scenarios
+    with np.errstate(invalid="ignore"):  # 0 skipped x -inf worst is masked out below
+        floor = np.where(skipped > 0, skipped * np.minimum(0.0, worst), 0.0)
+    return (r.sum(axis=1) + floor) / n_scenarios
 
 
 def passes(rewards: np.ndarray, best: float, ratio: float = 0.8) -> np.ndarray:
@@ -290,6 +334,7 @@ class EpisodicProblem:
                 self.actions,
                 self.observations,
                 self.max_steps,
+                self.name,
             )
         finally:
             close = getattr(env, "close", None)
