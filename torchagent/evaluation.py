@@ -209,7 +209,7 @@ def _fail(
         logger.warning(
             "%s (seed %d) gave a non-finite %s at step %d; that genome gets the worst fitness",
             name,
-            seeds[b],
+            seeds[int(b)],
             what,
             t,
         )
