@@ -221,3 +221,20 @@ def test_non_finite_observation_or_reward_gives_the_worst_fitness_and_a_warning(
     assert any("Faulty-v0" in m and "observation" in m for m in messages)
     # Steps count only while a row was alive: 10 + 4 + 6.
     assert ev.env_steps == 20
+
+
+def test_dict_and_tuple_spaces_are_refused_naming_the_space() -> None:
+    # Blackjack-v1 observes a Tuple of Discretes.
+    with pytest.raises(ValueError, match="Tuple"):
+        make_problem("Blackjack-v1")
+    with pytest.raises(ValueError, match="Dict"):
+        ObservationScaler(spaces.Dict({"x": spaces.Box(-1, 1, (2,))}))
+    with pytest.raises(ValueError, match="Tuple"):
+        ActionMap(spaces.Tuple((spaces.Discrete(2), spaces.Discrete(3))))
+
+
+def test_unknown_env_id_says_how_to_list_problems() -> None:
+    from problems import registry
+
+    with pytest.raises(ValueError, match="torchagent problems"):
+        registry.get("NoSuchEnv-v9")

@@ -23,8 +23,8 @@ from torchagent.operators import MutationRates, initial_genome, mutate, remove_n
 from torchagent.reference import ReferenceNetwork, random_genome
 
 N_IN, N_OUT = 3, 2
-STEPS = 20
-RESET_STEPS = (7, 13)
+STEPS = 50
+RESET_STEPS = (7, 23, 38)
 TOL = {torch.float32: 1e-5, torch.float64: 1e-10}
 DTYPES = [torch.float32, torch.float64]
 BACKENDS = [

@@ -341,6 +341,15 @@ class EpisodicProblem:
             if close is not None:
                 close()
 
+    def episode_returns(self, genome: Genome, seeds: Sequence[int]) -> np.ndarray:
+        """The return of ``genome`` on one episode per seed, all in one batch (for testing
+        a champion on fresh seeds).
+
+        Returns:
+            ``(len(seeds),)`` returns, -inf for an episode that met a non-finite value.
+        """
+        return self._play([genome], list(seeds)).returns
+
     def evaluate(
         self, genomes: Sequence[Genome], rng: np.random.Generator, state: dict[str, Any]
     ) -> Evaluation:

@@ -1,0 +1,76 @@
+"""AGENT learns control tasks through the batched evaluator.
+
+The full runs are marked ``slow`` (``python -m pytest -m slow``); the default suite runs a
+reduced form of each.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from problems.control import make_problem
+from torchagent.config import AgentConfig
+from torchagent.evolution import Agent
+
+
+def cartpole_generations(seed: int, population: int = 100, limit: int = 20) -> int | None:
+    """The generation at which the champion scores the 500-step maximum on every one of its
+    scenarios (fitness 500), or None within ``limit``."""
+    agent = Agent(
+        make_problem("CartPole-v1"),
+        AgentConfig(population_size=population, generations=limit),
+        seed=seed,
+    )
+    for _ in range(limit):
+        stats = agent.step()
+        if stats["fitness/best_so_far"] >= 500.0:
+            return agent.state.generation
+    return None
+
+
+def fresh_seeds(train: list[int], n: int, seed: int) -> list[int]:
+    """``n`` episode seeds none of which the run trained on."""
+    rng = np.random.default_rng(seed)
+    out: list[int] = []
+    while len(out) < n:
+        s = int(rng.integers(0, 2**31 - 1))
+        if s not in train and s not in out:
+            out.append(s)
+    return out
+
+
+def acrobot_test_return(seed: int, population: int, generations: int) -> float:
+    """Mean return of the champion over 100 episodes with seeds never used in training."""
+    problem = make_problem("Acrobot-v1")
+    config = AgentConfig(population_size=population, generations=generations)
+    agent = Agent(problem, config, seed=seed)
+    agent.run(generations)
+    champion = agent.state.champion
+    assert champion is not None
+    seeds = fresh_seeds(agent.state.problem_state["scenario_seeds"], 100, 10_000 + seed)
+    return float(problem.episode_returns(champion, seeds).mean())
+
+
+def test_cartpole_is_balanced_reduced() -> None:
+    assert cartpole_generations(0, population=60, limit=10) is not None
+
+
+def test_acrobot_improves_on_fresh_seeds_reduced() -> None:
+    # A random policy rarely swings up within 500 steps (returns near -500); ten
+    # generations at population 60 already do much better on unseen starts.
+    assert acrobot_test_return(0, population=60, generations=10) > -250.0
+
+
+@pytest.mark.slow
+def test_cartpole_reaches_500_within_20_generations_in_4_of_5_seeds() -> None:
+    solved = [cartpole_generations(seed) for seed in range(5)]
+    print("CartPole-v1 generations to 500:", solved)
+    assert sum(s is not None for s in solved) >= 4, solved
+
+
+@pytest.mark.slow
+def test_acrobot_champion_beats_minus_100_on_unseen_seeds() -> None:
+    mean = acrobot_test_return(1, population=200, generations=50)
+    print("Acrobot-v1 champion, 100 unseen episodes, mean return:", mean)
+    assert mean > -100.0
