@@ -55,6 +55,8 @@ def test_run_writes_a_self_explaining_run_directory(tmp_path: Path) -> None:
     assert (run_dir / "checkpoints" / "best.pt").is_file()
     champion = Genome.load(run_dir / "champion.json")
     assert champion.fitness == state.champion.fitness  # type: ignore[union-attr]
+    assert (run_dir / "champion.pt").is_file()
+    assert any((run_dir / "tensorboard").glob("events.out.tfevents.*"))
     with (run_dir / "history.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert [int(r["generation"]) for r in rows] == [1, 2, 3]
@@ -163,3 +165,37 @@ def test_any_gymnasium_env_id_runs(tmp_path: Path) -> None:
         "--quiet",
     )
     assert out.returncode == 0, out.stderr
+
+
+def test_eval_plays_the_champion_on_fresh_seeds(tmp_path: Path) -> None:
+    run_dir = tmp_path / "acro"
+    assert (
+        cli(
+            "run",
+            "acrobot",
+            "--generations",
+            "1",
+            "--pop-size",
+            "8",
+            "--scenarios",
+            "1",
+            "--run-dir",
+            run_dir,
+            "--quiet",
+        ).returncode
+        == 0
+    )
+    gif = tmp_path / "episode.gif"
+    out = cli("eval", run_dir, "--episodes", "4", "--render", gif)
+    assert out.returncode == 0, out.stderr
+    assert "over 4 fresh episodes" in out.stdout and "mean" in out.stdout
+    assert gif.read_bytes()[:6] in (b"GIF87a", b"GIF89a")
+
+
+def test_fresh_seeds_never_repeat_training_seeds() -> None:
+    from torchagent.cli import fresh_seeds
+
+    train = fresh_seeds([], 50, seed=3)
+    # The same generator seed would replay the training draws: all must be skipped.
+    again = fresh_seeds(train, 60, seed=3)
+    assert not set(again) & set(train) and len(set(again)) == 60

@@ -6,6 +6,7 @@ from torchagent.evolution import Agent, Evaluation, EvolutionState, Problem, Run
 from torchagent.export import export_torchscript
 from torchagent.genome import FORMAT, Activation, EdgeGene, Genome, NodeGene
 from torchagent.innovation import InnovationRegistry
+from torchagent.logging import ConsoleLogger, TensorBoardLogger
 from torchagent.nn import GenomeModule, compile_genome
 from torchagent.reference import ReferenceNetwork
 
@@ -14,6 +15,7 @@ __all__ = [
     "Activation",
     "Agent",
     "AgentConfig",
+    "ConsoleLogger",
     "EdgeGene",
     "Evaluation",
     "EvolutionState",
@@ -24,6 +26,7 @@ __all__ = [
     "Problem",
     "ReferenceNetwork",
     "RunResult",
+    "TensorBoardLogger",
     "compile_genome",
     "export_torchscript",
 ]

@@ -6,6 +6,8 @@ A run directory explains itself::
     RUN_DIR/checkpoints/latest.pt  the whole EvolutionState after the last generation
     RUN_DIR/checkpoints/best.pt    the state when the best champion so far was found
     RUN_DIR/champion.json          the champion genome (DESIGN.md genome format)
+    RUN_DIR/champion.pt            the champion as TorchScript (torch.jit.load, no torchagent)
+    RUN_DIR/tensorboard/           TensorBoard event files (tensorboard --logdir RUN_DIR)
     RUN_DIR/history.csv            one row of statistics per generation
 
 Every bad input (an unknown problem, an unknown ``--set`` key, a value of the wrong type,
@@ -130,11 +132,18 @@ class RunDirectory:
     def __call__(self, agent: Agent, stats: Stats) -> None:
         agent.save(self.checkpoints / "latest.pt")
         champion = agent.state.champion
-        if champion is not None and champion.fitness is not None:
-            if champion.fitness > self._best:
-                self._best = champion.fitness
-                agent.save(self.checkpoints / "best.pt")
+        improved = (
+            champion is not None
+            and champion.fitness is not None
+            and (champion.fitness > self._best or not (self.root / "champion.pt").exists())
+        )
+        if improved and champion is not None and champion.fitness is not None:
+            from torchagent.export import export_torchscript
+
+            self._best = champion.fitness
+            agent.save(self.checkpoints / "best.pt")
             champion.save(self.root / "champion.json")
+            export_torchscript(champion, self.root / "champion.pt")
         self._append(stats)
 
     def _append(self, stats: Stats) -> None:
@@ -189,13 +198,17 @@ def _make_problem(spec: Any, config: AgentConfig) -> Any:
 
 
 def _evolve(agent: Agent, root: Path, generations: int, quiet: bool) -> None:
+    from torchagent.logging import TensorBoardLogger
+
     target = generations
     progress = Progress(target, agent.state.generation, not quiet)
     start = time.perf_counter()
+    board = TensorBoardLogger(root / "tensorboard")
     try:
-        result = agent.run(target, callbacks=[RunDirectory(root), progress])
+        result = agent.run(target, callbacks=[RunDirectory(root), board, progress])
     finally:
         progress.close()
+        board.close()
     champ = result.champion
     print(
         f"{agent.state.generation} generations in {time.perf_counter() - start:.1f} s; "
@@ -257,6 +270,101 @@ def cmd_resume(args: argparse.Namespace) -> None:
     _evolve(agent, root, target, args.quiet)
 
 
+def _load_run(root: Path) -> tuple[Any, AgentConfig, Any]:
+    """(problem spec, config, EvolutionState) of the run in ``root``."""
+    from torchagent.checkpoint import load_checkpoint
+
+    if not root.is_dir():
+        raise CLIError(f"no run directory at {root}")
+    try:
+        settings = tomllib.loads((root / "config.toml").read_text())
+    except (OSError, tomllib.TOMLDecodeError) as err:
+        raise CLIError(f"{root}: cannot read config.toml ({err})") from None
+    name = settings.get("run", {}).get("problem")
+    if not isinstance(name, str):
+        raise CLIError(f"{root}/config.toml has no [run] problem")
+    spec = _load_spec(name)
+    config = resolve_config({}, None, settings.get("config", {}))
+    try:
+        state = load_checkpoint(root / "checkpoints" / "latest.pt")
+    except (FileNotFoundError, ValueError) as err:
+        raise CLIError(str(err)) from None
+    if state.champion is None:
+        raise CLIError(f"{root}: the run has no champion yet")
+    return spec, config, state
+
+
+def fresh_seeds(train: Sequence[int], n: int, seed: int) -> list[int]:
+    """``n`` distinct episode seeds, none of them among the training scenarios."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    taken = {int(s) for s in train}
+    out: list[int] = []
+    while len(out) < n:
+        s = int(rng.integers(0, 2**31 - 1))
+        if s not in taken:
+            taken.add(s)
+            out.append(s)
+    return out
+
+
+def cmd_eval(args: argparse.Namespace) -> None:
+    import numpy as np
+
+    from torchagent.evaluation import EpisodicProblem
+
+    spec, config, state = _load_run(args.run_dir)
+    problem = _make_problem(spec, config)
+    champion = state.champion
+    if not isinstance(problem, EpisodicProblem):
+        ev = problem.evaluate([champion], np.random.default_rng(0), {})
+        print(f"{spec.name}: champion fitness {ev.fitness[0]:.6g} (a deterministic task)")
+        return
+    if args.episodes < 1:
+        raise CLIError(f"--episodes must be >= 1, got {args.episodes}")
+    train = state.problem_state.get("scenario_seeds", [])
+    seeds = fresh_seeds(train, args.episodes, args.seed)
+    returns = problem.episode_returns(champion, seeds)
+    print(
+        f"{spec.name}: champion over {len(seeds)} fresh episodes (seeds never used in "
+        f"training): mean {returns.mean():.4g}, std {returns.std():.4g}, "
+        f"min {returns.min():.4g}, max {returns.max():.4g}"
+    )
+    if args.render is not None:
+        render_gif(problem, champion, seeds[0], args.render)
+        print(f"wrote {args.render}")
+
+
+def render_gif(problem: Any, genome: Any, seed: int, path: Path) -> None:
+    """One episode of ``genome`` on Gymnasium's own env, rendered to an animated GIF."""
+    import gymnasium
+    import numpy as np
+    from PIL import Image
+
+    from torchagent.reference import ReferenceNetwork
+
+    try:
+        env = gymnasium.make(problem.name, render_mode="rgb_array")
+    except Exception as err:
+        raise CLIError(f"cannot render {problem.name}: {err}") from None
+    obs, _ = env.reset(seed=seed)
+    net = ReferenceNetwork(genome)
+    frames = [Image.fromarray(env.render())]
+    done = False
+    while not done:
+        x = problem.observations(np.asarray(obs)[None])[0].tolist()
+        action = problem.actions(np.array([net.step(x)]))[0]
+        obs, _, term, trunc, _ = env.step(action)
+        done = term or trunc
+        frames.append(Image.fromarray(env.render()))
+    env.close()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    frames[0].save(tmp, format="GIF", save_all=True, append_images=frames[1:], duration=33, loop=0)
+    tmp.replace(path)
+
+
 def cmd_problems(args: argparse.Namespace) -> None:
     from problems import registry
 
@@ -297,6 +405,13 @@ def build_parser() -> argparse.ArgumentParser:
     resume.add_argument("--generations", type=int, help="total generations to reach")
     resume.add_argument("--quiet", action="store_true")
     resume.set_defaults(func=cmd_resume)
+
+    ev = sub.add_parser("eval", help="the champion on fresh episodes: mean and std")
+    ev.add_argument("run_dir", type=Path)
+    ev.add_argument("--episodes", type=int, default=100, help="fresh episodes (default 100)")
+    ev.add_argument("--seed", type=int, default=1, help="seed of the fresh episode seeds")
+    ev.add_argument("--render", type=Path, metavar="GIF", help="write one episode as a GIF")
+    ev.set_defaults(func=cmd_eval)
 
     problems = sub.add_parser("problems", help="list the problems 'run' knows")
     problems.set_defaults(func=cmd_problems)

@@ -1,0 +1,575 @@
+"""Reporters: callbacks that consume the per-generation stats of :meth:`Agent.run
+<torchagent.evolution.Agent.run>` and never steer the run (STYLE.md, "side effects only at
+the edges").
+
+* :class:`TensorBoardLogger`: every numeric stat as a namespaced scalar (CleanRL's
+  ``charts/SPS`` style), histograms of the population's fitness and network sizes, the
+  config as a markdown table and as hyperparameters, a drawing of the champion.
+* :class:`ConsoleLogger`: one compact line per generation.
+* :func:`draw_genome`: a genome's topology as a matplotlib figure (matplotlib is optional
+  and imported only here, on first use, with the Agg canvas and without pyplot).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import sys
+import time
+from collections.abc import Mapping
+from numbers import Real
+from pathlib import Path
+from types import TracebackType
+from typing import TYPE_CHECKING, Any, TextIO
+
+import numpy as np
+
+from torchagent.genome import Activation, Genome
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+    from torch.utils.tensorboard import SummaryWriter
+
+    from torchagent.evolution import Agent
+
+__all__ = ["ConsoleLogger", "TensorBoardLogger", "draw_genome", "genome_layout"]
+
+log = logging.getLogger("torchagent.logging")
+
+HPARAM_METRIC = "fitness/best_so_far"
+"""The scalar the hparams dashboard reports for each run: its last value is the run's final
+best fitness."""
+
+_DERIVED = ("cost/seconds_per_generation", "cost/env_steps_per_second")
+
+
+# ---------------------------------------------------------------------------- timing
+class _GenerationClock:
+    """Wall-clock seconds per generation and env-step throughput, between calls.
+
+    The stats' own ``time/*`` entries are not summed: they nest (``time/controllers`` runs
+    inside ``time/after_stage2``) and they leave out the callbacks, so wall time between
+    two calls is the honest figure (it is what CleanRL's SPS measures). The first call is
+    measured from the reporter's creation.
+    """
+
+    def __init__(self) -> None:
+        self._last_time = time.perf_counter()
+        self._last_generation: int | None = None
+        self._last_env_steps: float | None = None
+
+    def tick(self, stats: Mapping[str, Any]) -> dict[str, float]:
+        now = time.perf_counter()
+        generation = int(stats.get("generation", 0))
+        env_steps = _as_float(stats.get("cost/env_steps"))
+        previous_gen = self._last_generation
+        if previous_gen is None:
+            # A fresh run's first stats are generation 1; a resumed run starts later and
+            # its step counter carries the earlier generations, so no rate for that call.
+            previous_gen = generation - 1
+            previous_steps: float | None = 0.0 if generation <= 1 else None
+        else:
+            previous_steps = self._last_env_steps
+        elapsed = now - self._last_time
+        generations = max(generation - previous_gen, 1)
+        out: dict[str, float] = {"cost/seconds_per_generation": elapsed / generations}
+        if env_steps is not None and previous_steps is not None and elapsed > 0:
+            out["cost/env_steps_per_second"] = (env_steps - previous_steps) / elapsed
+        self._last_time = now
+        self._last_generation = generation
+        self._last_env_steps = env_steps
+        return out
+
+
+def _as_float(value: Any) -> float | None:
+    """The value as a float when it is a real number (bools and numpy scalars included),
+    else None (lists, strings)."""
+    if isinstance(value, (Real, np.integer, np.floating, np.bool_)):
+        return float(value)
+    return None
+
+
+def _check_every(name: str, value: int, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        allowed = ">= 1" if minimum == 1 else ">= 0 (0 switches it off)"
+        raise ValueError(f"{name} must be an integer {allowed}, got {value!r}")
+
+
+def _due(generation: int, every: int) -> bool:
+    return every > 0 and generation % every == 0
+
+
+# ----------------------------------------------------------------------- TensorBoard
+class TensorBoardLogger:
+    """Write a run's per-generation stats to TensorBoard (a callback for ``Agent.run``).
+
+    Every call ``logger(agent, stats)`` writes, at step ``stats["generation"]``:
+
+    * a scalar for every numeric stat under its own namespaced tag (``fitness/best``,
+      ``diversity/mst``, ``selection/ratio``, ``rates/weight``, ``cost/episodes``,
+      ``time/evaluation``, ...), lists such as ``niches/sizes`` left out;
+    * ``cost/seconds_per_generation`` (wall clock between calls; the first call counts from
+      the logger's creation) and ``cost/env_steps_per_second`` (env steps of the generation
+      over those seconds);
+    * every ``histogram_every`` generations: histograms ``fitness/population`` (finite
+      values only), ``size/nodes`` and ``size/edges`` of the population;
+    * every ``draw_every`` generations: the champion's drawing (:func:`draw_genome`) as the
+      image ``champion``; :meth:`close` draws the last champion once more if the last
+      generation was not drawn. Without matplotlib the image is skipped, with one warning.
+
+    On the first call it also writes the AgentConfig as a markdown table (text tag
+    ``config``) and as hyperparameters for TensorBoard's HPARAMS dashboard. The
+    hyperparameters go into this run's own directory (the plugin's experiment and
+    session-start summaries written by this run's writer) rather than through
+    ``SummaryWriter.add_hparams``, which always opens a sub-run named by a timestamp; the
+    metric is the existing scalar ``fitness/best_so_far``, whose last value the dashboard
+    shows, i.e. the run's final best fitness. :meth:`close` marks the session finished.
+    The writer is flushed after every call.
+
+    Args:
+        log_dir: the run directory (created if missing).
+        histogram_every: histogram period in generations; 0 switches histograms off.
+        draw_every: champion-drawing period in generations; 0 switches drawings off.
+        hparams: whether to write the hyperparameter summaries.
+
+    Raises:
+        ValueError: a negative or non-integer period.
+    """
+
+    def __init__(
+        self,
+        log_dir: str | os.PathLike[str],
+        *,
+        histogram_every: int = 1,
+        draw_every: int = 10,
+        hparams: bool = True,
+    ) -> None:
+        _check_every("histogram_every", histogram_every, 0)
+        _check_every("draw_every", draw_every, 0)
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.log_dir = Path(log_dir)
+        self.histogram_every = histogram_every
+        self.draw_every = draw_every
+        self.hparams = hparams
+        self._writer: SummaryWriter | None = SummaryWriter(log_dir=str(self.log_dir))
+        self._clock = _GenerationClock()
+        self._started = False
+        self._images_off = False
+        self._last_step: int | None = None
+        self._last_drawn: int | None = None
+        self._last_champion: Genome | None = None
+
+    @property
+    def writer(self) -> SummaryWriter:
+        """The underlying SummaryWriter (for extra, user-defined summaries).
+
+        Raises:
+            RuntimeError: the logger is closed.
+        """
+        if self._writer is None:
+            raise RuntimeError(f"TensorBoardLogger({str(self.log_dir)!r}) is closed")
+        return self._writer
+
+    def __call__(self, agent: Agent, stats: Mapping[str, Any]) -> None:
+        writer = self.writer
+        step = int(stats["generation"])
+        state = agent.state
+        if not self._started:
+            self._write_config(state.config.to_dict(), step)
+            self._started = True
+        for tag, value in stats.items():
+            number = _as_float(value)
+            if tag != "generation" and number is not None:
+                writer.add_scalar(tag, number, step)
+        for tag, value in self._clock.tick(stats).items():
+            writer.add_scalar(tag, value, step)
+        if _due(step, self.histogram_every):
+            self._write_histograms(state.genomes, step)
+        self._last_champion = state.champion
+        self._last_step = step
+        if _due(step, self.draw_every):
+            self._draw_champion(step)
+        writer.flush()
+
+    def close(self) -> None:
+        """Draw the last champion if it was not, end the hparams session, flush and close.
+        Closing twice is harmless."""
+        if self._writer is None:
+            return
+        last = self._last_step
+        if self.draw_every > 0 and last is not None and self._last_drawn != last:
+            self._draw_champion(last)
+        if self.hparams and self._started:
+            from torch.utils.tensorboard.summary import hparams as hparams_summaries
+
+            *_, end = hparams_summaries({}, {})  # session end, status "success"
+            self._file_writer().add_summary(end, self._last_step)
+        self._writer.flush()
+        self._writer.close()
+        self._writer = None
+
+    def __enter__(self) -> TensorBoardLogger:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ pieces
+    def _file_writer(self) -> Any:
+        file_writer = self.writer.file_writer
+        assert file_writer is not None  # SummaryWriter opens it in its constructor
+        return file_writer
+
+    def _write_config(self, config: Mapping[str, Any], step: int) -> None:
+        writer = self.writer
+        writer.add_text("config", config_markdown(config), step)
+        if not self.hparams:
+            return
+        from torch.utils.tensorboard.summary import hparams as hparams_summaries
+
+        values = {k: _hparam_value(v) for k, v in config.items() if v is not None}
+        experiment, start, _ = hparams_summaries(values, {HPARAM_METRIC: None})
+        self._file_writer().add_summary(experiment, step)
+        self._file_writer().add_summary(start, step)
+
+    def _write_histograms(self, genomes: list[Genome], step: int) -> None:
+        writer = self.writer
+        fitness = np.array(
+            [np.nan if g.fitness is None else g.fitness for g in genomes], dtype=np.float64
+        )
+        finite = fitness[np.isfinite(fitness)]
+        if finite.size:
+            writer.add_histogram("fitness/population", finite, step)
+        if genomes:
+            writer.add_histogram("size/nodes", np.array([len(g.nodes) for g in genomes]), step)
+            writer.add_histogram("size/edges", np.array([len(g.edges) for g in genomes]), step)
+
+    def _draw_champion(self, step: int) -> None:
+        champion = self._last_champion
+        if champion is None or self._images_off:
+            return
+        try:
+            image = figure_to_array(draw_genome(champion))
+        except ImportError:
+            self._images_off = True
+            log.warning(
+                "matplotlib is not installed: TensorBoardLogger skips the champion drawings "
+                "(pip install matplotlib to get them)"
+            )
+            return
+        self.writer.add_image("champion", image, step, dataformats="HWC")
+        self._last_drawn = step
+
+
+def config_markdown(config: Mapping[str, Any]) -> str:
+    """A config dict as a two-column markdown table (field, value), in field order."""
+    rows = [f"| {k} | {_md_cell(v)} |" for k, v in config.items()]
+    return "\n".join(["| field | value |", "|---|---|", *rows])
+
+
+def _md_cell(value: Any) -> str:
+    return str(value).replace("|", "\\|").replace("\n", " ")
+
+
+def _hparam_value(value: Any) -> bool | int | float | str:
+    # The hparams plugin takes numbers, strings and booleans; anything else (a tuple, a
+    # nested dict) is shown as its text.
+    if isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, np.number):
+        return value.item()
+    return str(value)
+
+
+# --------------------------------------------------------------------------- console
+class ConsoleLogger:
+    """Print one compact line per generation (a callback for ``Agent.run``)::
+
+        gen    3  best 3  mean 2.968  D_t 13 / 22  N_T/N_W 5/2  0.021 s
+
+    ``D_t / D_d`` are the diversity and its desired value (Eq. 6, 7); the seconds are the
+    wall clock since the previous call (the first from the logger's creation).
+
+    Args:
+        every: print every ``every`` generations (the clock still runs every call).
+        stream: where to write; None means ``sys.stderr`` as it is at each write (so
+            pytest's capture and redirections take effect).
+
+    Raises:
+        ValueError: ``every`` is not an integer >= 1.
+    """
+
+    def __init__(self, every: int = 1, stream: TextIO | None = None) -> None:
+        _check_every("every", every, 1)
+        self.every = every
+        self.stream = stream
+        self._clock = _GenerationClock()
+
+    def __call__(self, agent: Agent, stats: Mapping[str, Any]) -> None:
+        del agent
+        seconds = self._clock.tick(stats)["cost/seconds_per_generation"]
+        generation = int(stats.get("generation", 0))
+        if not _due(generation, self.every):
+            return
+        stream = sys.stderr if self.stream is None else self.stream
+        stream.write(format_line(stats, seconds) + "\n")
+        stream.flush()
+
+
+def format_line(stats: Mapping[str, Any], seconds: float | None = None) -> str:
+    """The console line of one generation's stats (missing values shown as ``?``)."""
+
+    def num(key: str) -> str:
+        v = _as_float(stats.get(key))
+        return "?" if v is None else f"{v:.4g}"
+
+    def whole(key: str) -> str:
+        v = _as_float(stats.get(key))
+        return "?" if v is None or not math.isfinite(v) else str(int(v))
+
+    parts = [
+        f"gen {whole('generation'):>4}",
+        f"best {num('fitness/best')}",
+        f"mean {num('fitness/mean')}",
+        f"D_t {num('diversity/mst')} / {num('diversity/desired')}",
+        f"N_T/N_W {whole('selection/n_t')}/{whole('selection/n_w')}",
+    ]
+    if seconds is not None:
+        parts.append(f"{seconds:.3g} s")
+    return "  ".join(parts)
+
+
+# --------------------------------------------------------------------------- drawing
+_INPUT_COLOUR = "#e2e8f0"
+_BIAS_COLOUR = "#a0aec0"
+_ACTIVATION_COLOURS = {
+    Activation.MOD_SIGMOID: "#f6ad55",
+    Activation.RAMP: "#68d391",
+    Activation.SIGMOID: "#b794f4",
+}
+_POSITIVE = "#2b6cb0"
+_NEGATIVE = "#c53030"
+_NODE_PT = 18.0  # node diameter in points; memory rings add 6 points each
+
+
+def genome_layout(genome: Genome) -> dict[int, tuple[float, float]]:
+    """Drawing positions ``(x, y)`` of every node: inputs and bias in column 0 (observation
+    order top to bottom, bias last), each hidden node one column right of its deepest
+    predecessor, all outputs in the last column (action order); every edge points right.
+    Hidden nodes are ordered in their column by the mean height of their predecessors
+    (one barycentre pass, which removes most crossings of small networks).
+    """
+    from torchagent import graph
+
+    pairs = [
+        (e.source, e.target)
+        for e in genome.edges.values()
+        if e.source in genome.nodes and e.target in genome.nodes
+    ]
+    preds: dict[int, list[int]] = {}
+    for s, t in pairs:
+        preds.setdefault(t, []).append(s)
+    column: dict[int, int] = {}
+    outputs = set(genome.output_ids)
+    for n in graph.topological_order(genome.nodes.keys(), pairs):
+        kind = genome.nodes[n].kind
+        if kind in ("input", "bias"):
+            column[n] = 0
+        elif kind == "hidden":
+            column[n] = 1 + max((column[p] for p in preds.get(n, ())), default=0)
+    last = 1 + max((c for n, c in column.items() if n not in outputs), default=0)
+    for n in genome.nodes:
+        if n not in column:  # outputs
+            column[n] = last
+    by_column: dict[int, list[int]] = {}
+    for n in sorted(genome.nodes):
+        by_column.setdefault(column[n], []).append(n)
+    pos: dict[int, tuple[float, float]] = {}
+    for c in sorted(by_column):
+        members = by_column[c]
+        if 0 < c < last:
+            members.sort(key=lambda n: (_barycentre(n, preds, pos), n))
+        m = len(members)
+        for k, n in enumerate(members):
+            pos[n] = (float(c), (m - 1) / 2 - k)
+    return pos
+
+
+def _barycentre(
+    n: int, preds: Mapping[int, list[int]], pos: Mapping[int, tuple[float, float]]
+) -> float:
+    ys = [pos[p][1] for p in preds.get(n, ()) if p in pos]
+    return -sum(ys) / len(ys) if ys else 0.0  # negated: higher predecessors sort first
+
+
+def draw_genome(genome: Genome, path: str | os.PathLike[str] | None = None) -> Figure:
+    """Draw a genome's topology (see :func:`genome_layout` for the placement).
+
+    Node fill is the activation (Eq. 1): orange ``mod_sigmoid``, green ``ramp``, purple
+    ``sigmoid``; inputs light grey, the bias dark grey. Memory (Eq. 2) is a ring around the
+    node: one ring for M = 1 (first difference), two for M = 2 (second difference). Edges
+    are blue for positive and red for negative weights, their width and opacity growing
+    with ``|w|`` (relative to the largest weight of the genome); edges that skip a column
+    are curved so they do not run through nodes. A legend explains all of it.
+
+    Args:
+        genome: the genome to draw.
+        path: where to save the drawing (format from the extension, e.g. ``.png``,
+            ``.svg``); None only returns the figure.
+
+    Returns:
+        The matplotlib Figure (not registered with pyplot: it is freed with its last
+        reference; render it with :func:`figure_to_array` or ``fig.savefig``).
+
+    Raises:
+        ImportError: matplotlib is not installed.
+    """
+    _require_matplotlib()
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import FancyArrowPatch
+
+    pos = genome_layout(genome)
+    n_columns = 1 + int(max(x for x, _ in pos.values()))
+    tallest = max(sum(1 for x, _ in pos.values() if x == c) for c in range(n_columns))
+    fig = Figure(
+        figsize=(max(4.5, 1.3 * n_columns + 2.6), max(3.0, 0.45 * tallest + 1.4)),
+        layout="constrained",
+    )
+    ax = fig.add_subplot()
+    ax.set_axis_off()
+
+    weights = [abs(e.weight) for e in genome.edges.values() if math.isfinite(e.weight)]
+    w_max = max(weights, default=1.0) or 1.0
+    for e in genome.edges.values():
+        if e.source not in pos or e.target not in pos:
+            continue
+        (x0, y0), (x1, y1) = pos[e.source], pos[e.target]
+        strength = min(abs(e.weight) / w_max, 1.0) if math.isfinite(e.weight) else 1.0
+        skip = x1 - x0 > 1
+        ax.add_patch(
+            FancyArrowPatch(
+                (x0, y0),
+                (x1, y1),
+                arrowstyle="-|>",
+                mutation_scale=7,
+                connectionstyle=f"arc3,rad={0.25 if skip else 0.0}",
+                shrinkA=_radius(genome, e.source),
+                shrinkB=_radius(genome, e.target),
+                color=_POSITIVE if e.weight >= 0 else _NEGATIVE,
+                linewidth=0.4 + 2.6 * strength,
+                alpha=0.35 + 0.65 * strength,
+                zorder=1,
+            )
+        )
+
+    ids = list(pos)
+    xs = np.array([pos[n][0] for n in ids])
+    ys = np.array([pos[n][1] for n in ids])
+    colours = [_node_colour(genome, n) for n in ids]
+    ax.scatter(xs, ys, s=_NODE_PT**2, c=colours, edgecolors="black", linewidths=0.8, zorder=3)
+    for m in (1, 2):
+        ringed = [i for i, n in enumerate(ids) if genome.nodes[n].memory >= m]
+        if ringed:
+            ax.scatter(
+                xs[ringed],
+                ys[ringed],
+                s=(_NODE_PT + 6 * m) ** 2,
+                facecolors="none",
+                edgecolors="black",
+                linewidths=0.9,
+                zorder=2,
+            )
+    for n, (x, y) in pos.items():
+        ax.text(x, y, str(n), ha="center", va="center", fontsize=6, zorder=4)
+        kind = genome.nodes[n].kind
+        if kind == "input":
+            ax.text(x - 0.18, y, f"x{n}", ha="right", va="center", fontsize=7)
+        elif kind == "bias":
+            ax.text(x - 0.18, y, "bias", ha="right", va="center", fontsize=7)
+        elif kind == "output":
+            k = n - genome.output_ids.start
+            ax.text(x + 0.18, y, f"y{k}", ha="left", va="center", fontsize=7)
+    ax.set_xlim(-0.7, n_columns - 0.3)
+    ax.set_ylim(-tallest / 2 - 0.1, tallest / 2 + 0.1)
+
+    def dot(face: str, size: float = 8.0) -> Line2D:
+        return Line2D(
+            [],
+            [],
+            marker="o",
+            linestyle="",
+            markerfacecolor=face,
+            markeredgecolor="black",
+            markersize=size,
+        )
+
+    def ring(size: float) -> Line2D:
+        return dot("none", size)
+
+    handles: list[Any] = [
+        dot(_INPUT_COLOUR),
+        dot(_BIAS_COLOUR),
+        *(dot(_ACTIVATION_COLOURS[a]) for a in Activation),
+        (dot("white"), ring(11.0)),
+        (dot("white"), ring(11.0), ring(14.0)),
+        Line2D([], [], color=_POSITIVE, linewidth=2),
+        Line2D([], [], color=_NEGATIVE, linewidth=2),
+    ]
+    labels = [
+        "input",
+        "bias",
+        *(a.label for a in Activation),
+        "memory M=1",
+        "memory M=2",
+        "weight > 0",
+        "weight < 0",
+    ]
+    ax.legend(
+        handles, labels, loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=7, frameon=False
+    )
+    fitness = "?" if genome.fitness is None else f"{genome.fitness:.5g}"
+    ax.set_title(
+        f"{genome.num_hidden} hidden, {len(genome.edges)} edges, fitness {fitness}", fontsize=8
+    )
+    if path is not None:
+        fig.savefig(path)
+    return fig
+
+
+def _require_matplotlib() -> None:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError as err:
+        raise ImportError(
+            "drawing a genome needs matplotlib, which is not installed (pip install matplotlib)"
+        ) from err
+
+
+def figure_to_array(fig: Figure) -> np.ndarray:
+    """Render a figure with the Agg canvas to an ``(H, W, 3)`` uint8 RGB array."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+
+
+def _radius(genome: Genome, n: int) -> float:
+    return (_NODE_PT + 6 * genome.nodes[n].memory) / 2
+
+
+def _node_colour(genome: Genome, n: int) -> str:
+    node = genome.nodes[n]
+    if node.kind == "input":
+        return _INPUT_COLOUR
+    if node.kind == "bias":
+        return _BIAS_COLOUR
+    return _ACTIVATION_COLOURS.get(node.activation, "white")  # type: ignore[arg-type]
