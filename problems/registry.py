@@ -57,13 +57,17 @@ _SPECS: dict[str, ProblemSpec] = {
         "acrobot",
         "Acrobot-v1, swing the tip above the bar (paper IV; -100 counts as solved)",
         _env("Acrobot-v1"),
-        {"population_size": 200, "generations": 50},
+        # Full evaluation: measured over seeds 0-2 (population 200, 50 generations), the
+        # champions of progressive runs average -103.0, -92.6, -103.0 on 100 unseen
+        # starts, those of full runs -94.6, -84.7, -87.2 (training fitness -65, the
+        # paper's -65.2): with rewards < 0, one lucky first episode decides too much.
+        {"population_size": 200, "generations": 50, "progressive": False},
     ),
     "mountain_car": ProblemSpec(
         "mountain_car",
         "MountainCarContinuous-v0, drive up the hill with little energy (paper IV)",
         _env("MountainCarContinuous-v0"),
-        {"population_size": 200, "generations": 50},
+        {"population_size": 50, "generations": 50},  # the paper's section IV-C
     ),
     "mountain_car_discrete": ProblemSpec(
         "mountain_car_discrete",

@@ -41,9 +41,10 @@ def fresh_seeds(train: list[int], n: int, seed: int) -> list[int]:
 
 
 def acrobot_test_return(seed: int, population: int, generations: int) -> float:
-    """Mean return of the champion over 100 episodes with seeds never used in training."""
-    problem = make_problem("Acrobot-v1")
-    config = AgentConfig(population_size=population, generations=generations)
+    """Mean return of the champion over 100 episodes with seeds never used in training,
+    with the registry's evaluation for acrobot (every genome plays every scenario)."""
+    problem = make_problem("Acrobot-v1", progressive=False)
+    config = AgentConfig(population_size=population, generations=generations, progressive=False)
     agent = Agent(problem, config, seed=seed)
     agent.run(generations)
     champion = agent.state.champion
@@ -70,12 +71,7 @@ def test_cartpole_reaches_500_within_20_generations_in_4_of_5_seeds() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=False,
-    reason="measured -103.0, -92.6, -103.0 for seeds 0, 1, 2: the 5 fixed training "
-    "scenarios do not yet generalise reliably to unseen starts (issue 4)",
-)
 def test_acrobot_champion_beats_minus_100_on_unseen_seeds() -> None:
     means = [acrobot_test_return(seed, population=200, generations=50) for seed in range(3)]
     print("Acrobot-v1 champions, 100 unseen episodes each, mean returns:", means)
-    assert sum(m > -100.0 for m in means) >= 2, means
+    assert all(m > -100.0 for m in means), means

@@ -1,0 +1,443 @@
+"""Gradient fine-tuning of an evolved genome's weights (evolve-then-finetune).
+
+AGENT (paper section II) searches topologies and weights together by mutation (Eq. 4);
+once a topology is found, its weights are a plain differentiable parameter vector, and
+gradient descent refines them far faster than mutation does. These functions compile the
+genome (:func:`torchagent.nn.compile_genome`), train the module's single ``weight``
+parameter and write the weights back with :meth:`~torchagent.nn.GenomeModule.to_genome`:
+the topology, activations (Eq. 1), memory types (Eq. 2) and innovation numbers are kept, so
+evolution can go on from the tuned genome (pass it as ``Agent(..., seed_genome=...)``).
+
+- :func:`finetune_supervised`: a regression loss on a fixed dataset, either rows played as
+  independent first steps of an episode or time series played through the memory history
+  (backpropagation through time over the whole series).
+- :func:`finetune_control`: the return of a differentiable batched environment
+  (``problems.classic_control``'s torch backend, Pendulum-v1 or MountainCarContinuous-v0),
+  differentiated through the dynamics over a fixed horizon.
+
+Both keep the best weights seen (lowest loss, highest return) rather than the last ones, so
+a result never ends worse, on the loss it optimised, than the genome it started from.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from torch import Tensor
+
+from torchagent.evaluation import ActionMap, ObservationScaler
+from torchagent.genome import Genome
+from torchagent.nn import GenomeModule, compile_genome
+
+__all__ = ["FinetuneResult", "finetune_control", "finetune_supervised"]
+
+OptimizerName = Literal["adam", "sgd"]
+LossName = Literal["mse", "mae", "huber", "bce"]
+
+_LOSSES: dict[str, Callable[[Tensor, Tensor], Tensor]] = {
+    "mse": torch.nn.functional.mse_loss,
+    "mae": torch.nn.functional.l1_loss,
+    "huber": torch.nn.functional.smooth_l1_loss,
+    # The outputs lie in [0, 1] (Eq. 1), so they can be read as probabilities.
+    "bce": torch.nn.functional.binary_cross_entropy,
+}
+
+
+@dataclass
+class FinetuneResult:
+    """What a fine-tuning run returns.
+
+    Attributes:
+        genome: the genome with the kept (best) weights; the input genome itself, fitness
+            included, when no update improved on it, else a new genome with fitness None
+            (its fitness was earned by other weights).
+        losses: :func:`finetune_supervised`'s loss on the whole dataset before the first
+            update (``losses[0]``) and after each update (``steps + 1`` values, fewer if
+            the loss diverged to a non-finite value, which ends the run).
+        returns: :func:`finetune_control`'s mean return over the seeds before the first
+            update and after each update, likewise.
+        best_step: how many updates the kept weights had received (0: the start).
+    """
+
+    genome: Genome
+    losses: list[float] = field(default_factory=list)
+    returns: list[float] = field(default_factory=list)
+    best_step: int = 0
+
+
+# --------------------------------------------------------------------------- checks
+def _check_positive_int(value: object, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    return int(value)
+
+
+def _check_lr(lr: float) -> float:
+    if isinstance(lr, bool) or not isinstance(lr, int | float) or not math.isfinite(lr) or lr <= 0:
+        raise ValueError(f"lr must be a finite number > 0, got {lr!r}")
+    return float(lr)
+
+
+def _check_genome(genome: object) -> Genome:
+    if not isinstance(genome, Genome):
+        raise TypeError(f"expected a Genome, got {type(genome).__name__}")
+    return genome
+
+
+def _make_optimizer(name: str, weight: Tensor, lr: float) -> torch.optim.Optimizer:
+    if name == "adam":
+        return torch.optim.Adam([weight], lr=lr)
+    if name == "sgd":
+        return torch.optim.SGD([weight], lr=lr)
+    raise ValueError(f"optimizer must be 'adam' or 'sgd', got {name!r}")
+
+
+def _as_tensor(
+    value: Any, name: str, dtype: torch.dtype, device: torch.device | str | None
+) -> Tensor:
+    try:
+        # A copy: the data may be a read-only array, and the caller's tensor stays apart.
+        t = (
+            value.detach().clone()
+            if isinstance(value, Tensor)
+            else torch.tensor(np.asarray(value, dtype=np.float64))
+        )
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name} must be an array of real numbers: {err}") from None
+    if t.dtype.is_complex or t.dtype == torch.bool:
+        raise ValueError(f"{name} must hold real numbers, got dtype {t.dtype}")
+    t = t.to(dtype=dtype, device=device)
+    if not bool(torch.isfinite(t).all()):
+        raise ValueError(f"{name} holds NaN or infinite values")
+    return t
+
+
+def _check_data(genome: Genome, x: Tensor, y: Tensor, sequence: bool) -> tuple[Tensor, Tensor, int]:
+    """Checks the shapes; returns the inputs, the targets shaped as the outputs, and the
+    dimension that indexes independent examples."""
+    n_in, n_out = genome.n_inputs, genome.n_outputs
+    if sequence:
+        layout, batch_dim = "(T, batch, n_inputs)", 1
+    else:
+        layout, batch_dim = "(batch, n_inputs)", 0
+    if x.dim() != batch_dim + 2:
+        raise ValueError(
+            f"inputs must have shape {layout} = (..., {n_in}) with sequence={sequence}, "
+            f"got shape {tuple(x.shape)}"
+        )
+    if x.size(-1) != n_in:
+        raise ValueError(f"inputs have width {x.size(-1)} but the genome has {n_in} inputs")
+    if 0 in x.shape[:-1]:
+        raise ValueError(f"inputs hold no examples (shape {tuple(x.shape)})")
+    want = (*x.shape[:-1], n_out)
+    if n_out == 1 and tuple(y.shape) == tuple(x.shape[:-1]):
+        y = y.unsqueeze(-1)
+    if tuple(y.shape) != want:
+        raise ValueError(
+            f"targets must have shape {want} (the genome has {n_out} outputs), got {tuple(y.shape)}"
+        )
+    return x, y, batch_dim
+
+
+# ----------------------------------------------------------------------- supervised
+def finetune_supervised(
+    genome: Genome,
+    inputs: Any,
+    targets: Any,
+    *,
+    steps: int = 200,
+    lr: float = 0.01,
+    optimizer: OptimizerName = "adam",
+    sequence: bool = False,
+    loss: LossName = "mse",
+    batch_size: int | None = None,
+    dtype: torch.dtype = torch.float64,
+    device: torch.device | str | None = None,
+    generator: torch.Generator | None = None,
+) -> FinetuneResult:
+    """Fine-tune a genome's weights by gradient descent on a regression loss.
+
+    With ``sequence=False`` every input row is the first step of its own episode (the
+    memory history is reset for every batch, so a memory node sees the zero derivative of
+    Eq. 2 and the task is stateless, as XOR's and Regression's fitness plays it). With
+    ``sequence=True`` ``inputs[t, b]`` is step ``t`` of episode ``b``: the module is reset
+    once per series and the gradient flows back through the memory history over all ``T``
+    steps (full BPTT; fine for the short series this is meant for).
+
+    Args:
+        genome: the genome to tune; it is validated and left unchanged.
+        inputs: ``(batch, n_inputs)``, or ``(T, batch, n_inputs)`` with ``sequence=True``
+            (a tensor or anything ``numpy.asarray`` takes).
+        targets: the desired outputs, shaped as the outputs ``(..., n_outputs)``; the last
+            axis may be left out when the genome has one output.
+        steps: optimiser updates, >= 1.
+        lr: learning rate, > 0.
+        optimizer: ``"adam"`` or ``"sgd"``.
+        sequence: whether ``inputs`` are time series (see above).
+        loss: ``"mse"``, ``"mae"``, ``"huber"`` (smooth L1) or ``"bce"`` (binary cross
+            entropy, reading the [0, 1] outputs as probabilities), averaged over every
+            output of every step.
+        batch_size: examples (rows, or series) per update; None for the whole dataset.
+            Mini-batches follow a permutation drawn from ``generator`` each epoch, or the
+            data order without one (the library reads no global generator).
+        dtype: floating dtype of the computation (float64 by default: the weights are
+            written back as Python floats).
+        device: where the computation runs (CPU by default).
+        generator: the torch generator for mini-batch shuffling.
+
+    Returns:
+        The genome with the weights of the lowest whole-dataset loss seen (the start
+        included) and the loss curve; a genome without edges has nothing to tune and is
+        returned as is, with a one-value curve.
+
+    Raises:
+        TypeError: ``genome`` is not a Genome.
+        ValueError: the genome is invalid; ``inputs`` of the wrong rank or width,
+            ``targets`` of another shape, non-finite data, no examples; ``steps`` or
+            ``batch_size`` not an integer >= 1 (or ``batch_size`` over the examples); ``lr``
+            not > 0; an unknown ``optimizer`` or ``loss``; a non-floating ``dtype``.
+    """
+    genome = _check_genome(genome)
+    genome.validate()
+    steps = _check_positive_int(steps, "steps")
+    lr = _check_lr(lr)
+    if loss not in _LOSSES:
+        raise ValueError(f"loss must be one of {', '.join(sorted(_LOSSES))}, got {loss!r}")
+    if optimizer not in ("adam", "sgd"):
+        raise ValueError(f"optimizer must be 'adam' or 'sgd', got {optimizer!r}")
+    if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
+        raise ValueError(f"dtype must be a floating torch dtype, got {dtype!r}")
+    x, y, batch_dim = _check_data(
+        genome,
+        _as_tensor(inputs, "inputs", dtype, device),
+        _as_tensor(targets, "targets", dtype, device),
+        sequence,
+    )
+    if loss == "bce" and bool(((y < 0) | (y > 1)).any()):
+        raise ValueError("loss='bce' needs targets in [0, 1]")
+    n_examples = x.size(batch_dim)
+    if batch_size is not None:
+        batch_size = _check_positive_int(batch_size, "batch_size")
+        if batch_size > n_examples:
+            raise ValueError(f"batch_size {batch_size} exceeds the {n_examples} examples")
+    loss_fn = _LOSSES[loss]
+    module = compile_genome(genome, dtype=dtype, device=device)
+
+    def predict(xb: Tensor) -> Tensor:
+        module.reset_state()
+        if not sequence:
+            return module(xb)
+        return torch.stack([module(xb[t]) for t in range(xb.size(0))])
+
+    def batches() -> list[Tensor]:
+        if batch_size is None:
+            return []
+        order = (
+            torch.randperm(n_examples, generator=generator)
+            if generator is not None
+            else torch.arange(n_examples)
+        ).to(x.device)
+        return list(order.split(batch_size))
+
+    def evaluate() -> Tensor:
+        return loss_fn(predict(x), y)
+
+    def minibatch_loss(index: Tensor) -> Tensor:
+        return loss_fn(predict(x.index_select(batch_dim, index)), y.index_select(batch_dim, index))
+
+    tuned, curve, best_step = _descend(
+        module,
+        _make_optimizer(optimizer, module.weight, lr),
+        steps,
+        evaluate,
+        minibatch_loss if batch_size is not None else None,
+        batches,
+        maximise=False,
+    )
+    return FinetuneResult(tuned, losses=curve, best_step=best_step)
+
+
+def _descend(
+    module: GenomeModule,
+    opt: torch.optim.Optimizer,
+    steps: int,
+    objective: Callable[[], Tensor],
+    minibatch: Callable[[Tensor], Tensor] | None,
+    batches: Callable[[], list[Tensor]],
+    *,
+    maximise: bool,
+) -> tuple[Genome, list[float], int]:
+    """The loop both tasks share: measure the objective, keep the best weights, update.
+
+    ``objective()`` is the whole objective (loss, or mean return with ``maximise``);
+    without ``minibatch`` its graph also gives the update's gradient, else each update
+    takes the gradient of ``minibatch(index)`` over the next index batch of ``batches()``.
+    Returns the genome with the best weights, the curve and the best weights' step.
+    """
+    weight = module.weight
+    curve: list[float] = []
+    best_value = -math.inf if maximise else math.inf
+    best_weight = weight.detach().clone()
+    best_step = 0
+    queue: list[Tensor] = []
+    for k in range(steps + 1):
+        opt.zero_grad()
+        if minibatch is None:
+            value_t = objective()
+        else:
+            with torch.no_grad():
+                value_t = objective()
+        value = float(value_t.detach())
+        curve.append(value)
+        if not math.isfinite(value):
+            break  # diverged: later updates start from garbage; the best is kept
+        if (value > best_value) if maximise else (value < best_value):
+            best_value, best_step = value, k
+            best_weight = weight.detach().clone()
+        if k == steps or weight.numel() == 0:
+            break
+        if minibatch is not None:
+            if not queue:
+                queue = batches()
+            value_t = minibatch(queue.pop(0))
+        if not value_t.requires_grad:
+            break  # no weight reaches the outputs: nothing to tune
+        (-value_t if maximise else value_t).backward()
+        assert weight.grad is not None
+        if not bool(torch.isfinite(weight.grad).all()):
+            break
+        opt.step()
+    with torch.no_grad():
+        weight.copy_(best_weight)
+    # Untouched weights give back the very genome compiled (fitness included).
+    return module.to_genome(), curve, best_step
+
+
+# -------------------------------------------------------------------------- control
+def finetune_control(
+    genome: Genome,
+    env_id: str,
+    *,
+    seeds: Sequence[int],
+    horizon: int,
+    steps: int = 50,
+    lr: float = 0.01,
+    optimizer: OptimizerName = "adam",
+    dtype: torch.dtype = torch.float64,
+    device: torch.device | str | None = None,
+) -> FinetuneResult:
+    """Fine-tune a controller's weights by backpropagation through a differentiable
+    environment.
+
+    Each objective evaluation resets ``len(seeds)`` copies of the torch batched ``env_id``
+    with ``seeds`` (so every update sees the same initial states), plays ``horizon`` steps
+    with the compiled genome and sums each copy's reward until it terminates or is
+    truncated; the objective is the mean of those returns, maximised by gradient ascent
+    through the network, its memory history and the dynamics (full BPTT over the horizon).
+    Observations and actions are mapped as the evolutionary rollout maps them
+    (:class:`~torchagent.evaluation.ObservationScaler`: ``2 (x - low) / (high - low) - 1``;
+    :class:`~torchagent.evaluation.ActionMap`: ``low + y (high - low)``), in torch, so the
+    tuned genome behaves the same when evolution evaluates it.
+
+    Gradients exist only where the reward is a smooth function of the actions: Pendulum-v1
+    (torque and angle costs) and MountainCarContinuous-v0 (its action cost; the goal bonus
+    is a step and gives none). The environments come from :mod:`problems.classic_control`,
+    imported here, when called, as the CLI does: the framework itself holds no task.
+
+    Args:
+        genome: the controller; it is validated and left unchanged. Its inputs must match
+            the observation size and its outputs the action size.
+        env_id: a classic control id with a Box action space.
+        seeds: one reset seed per environment copy, at least one.
+        horizon: steps per rollout, >= 1 (the env's own time limit still ends an episode).
+        steps: optimiser updates, >= 1.
+        lr: learning rate, > 0.
+        optimizer: ``"adam"`` or ``"sgd"``.
+        dtype: floating dtype of the network and the dynamics.
+        device: where they run.
+
+    Returns:
+        The genome with the weights of the highest mean return seen (the start included)
+        and the curve of mean returns.
+
+    Raises:
+        TypeError: ``genome`` is not a Genome.
+        ValueError: the genome is invalid or its sizes do not match the env; an unknown
+            ``env_id`` or one whose actions are not a Box; no seeds or a bad seed;
+            ``horizon`` or ``steps`` not an integer >= 1; ``lr`` not > 0; an unknown
+            ``optimizer``; a non-floating ``dtype``.
+    """
+    from problems.classic_control import KNOWN_ENV_IDS, make_batched
+
+    genome = _check_genome(genome)
+    genome.validate()
+    if env_id not in KNOWN_ENV_IDS:
+        raise ValueError(
+            f"unknown env_id {env_id!r}; finetune_control needs a differentiable classic "
+            f"control task, one of {', '.join(KNOWN_ENV_IDS)} with a Box action space"
+        )
+    horizon = _check_positive_int(horizon, "horizon")
+    steps = _check_positive_int(steps, "steps")
+    lr = _check_lr(lr)
+    if optimizer not in ("adam", "sgd"):
+        raise ValueError(f"optimizer must be 'adam' or 'sgd', got {optimizer!r}")
+    if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
+        raise ValueError(f"dtype must be a floating torch dtype, got {dtype!r}")
+    if isinstance(seeds, int | np.integer):
+        raise ValueError(f"seeds must be a sequence of ints, got the single int {seeds}")
+    seed_list = list(seeds)
+    if not seed_list:
+        raise ValueError("seeds must hold at least one seed")
+    env = make_batched(env_id, len(seed_list), backend="torch", dtype=dtype, device=device)
+    if not isinstance(env.action_space, spaces.Box):
+        raise ValueError(
+            f"{env_id} has action space {env.action_space}, not a Box: no gradient flows "
+            f"through a discrete action choice"
+        )
+    obs_map = ObservationScaler(env.observation_space)
+    act_map = ActionMap(env.action_space)
+    if (genome.n_inputs, genome.n_outputs) != (obs_map.n_inputs, act_map.n_outputs):
+        raise ValueError(
+            f"the genome has {genome.n_inputs} inputs and {genome.n_outputs} outputs, "
+            f"{env_id} needs {obs_map.n_inputs} and {act_map.n_outputs}"
+        )
+    env.reset(seed=seed_list)  # checks the seeds before any work
+    module = compile_genome(genome, dtype=dtype, device=device)
+
+    def constant(values: np.ndarray) -> Tensor:
+        return torch.as_tensor(values, dtype=dtype).to(env.device)
+
+    obs_scale, obs_shift = constant(obs_map.scale), constant(obs_map.shift)
+    act_scale, act_offset = constant(act_map.scale), constant(act_map.offset)
+
+    def mean_return() -> Tensor:
+        obs = env.reset(seed=seed_list)
+        module.reset_state()
+        total = torch.zeros(env.num_envs, dtype=dtype, device=env.device)
+        alive = torch.ones_like(total)
+        for _ in range(horizon):
+            y = module(obs * obs_scale + obs_shift)
+            obs, reward, terminated, truncated = env.step(act_offset + y * act_scale)
+            # The step that ends an episode still pays its reward (Gymnasium's return).
+            total = total + alive * reward
+            alive = alive * (~(terminated | truncated)).to(dtype)
+            if not bool(alive.any()):
+                break
+        return total.mean()
+
+    tuned, curve, best_step = _descend(
+        module,
+        _make_optimizer(optimizer, module.weight, lr),
+        steps,
+        mean_return,
+        None,
+        list,
+        maximise=True,
+    )
+    return FinetuneResult(tuned, returns=curve, best_step=best_step)
