@@ -199,3 +199,22 @@ def test_fresh_seeds_never_repeat_training_seeds() -> None:
     # The same generator seed would replay the training draws: all must be skipped.
     again = fresh_seeds(train, 60, seed=3)
     assert not set(again) & set(train) and len(set(again)) == 60
+
+
+def test_export_and_show(tmp_path: Path) -> None:
+    run_dir = tmp_path / "x"
+    assert (
+        cli(
+            "run", "xor", "--generations", "2", "--pop-size", "10", "--run-dir", run_dir, "--quiet"
+        ).returncode
+        == 0
+    )
+    out = cli("export", run_dir, "--format", "export")
+    assert out.returncode == 0, out.stderr
+    assert (run_dir / "champion.pt2").is_file()
+    out = cli("show", run_dir, "--png", tmp_path / "topology.png")
+    assert out.returncode == 0, out.stderr
+    assert "nodes:" in out.stdout and "edges:" in out.stdout and "complexity" in out.stdout
+    assert (tmp_path / "topology.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    bad = cli("export", tmp_path / "missing", "--format", "torchscript")
+    assert bad.returncode == 2 and "no run directory" in bad.stderr

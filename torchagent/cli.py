@@ -1,4 +1,5 @@
-"""The ``torchagent`` command: ``run``, ``resume`` and ``problems``.
+"""The ``torchagent`` command: ``run``, ``resume``, ``eval``, ``export``, ``show`` and
+``problems``.
 
 A run directory explains itself::
 
@@ -350,19 +351,57 @@ def render_gif(problem: Any, genome: Any, seed: int, path: Path) -> None:
         raise CLIError(f"cannot render {problem.name}: {err}") from None
     obs, _ = env.reset(seed=seed)
     net = ReferenceNetwork(genome)
-    frames = [Image.fromarray(env.render())]
+    frames = [Image.fromarray(np.asarray(env.render()))]
     done = False
     while not done:
         x = problem.observations(np.asarray(obs)[None])[0].tolist()
         action = problem.actions(np.array([net.step(x)]))[0]
         obs, _, term, trunc, _ = env.step(action)
         done = term or trunc
-        frames.append(Image.fromarray(env.render()))
+        frames.append(Image.fromarray(np.asarray(env.render())))
     env.close()
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
     frames[0].save(tmp, format="GIF", save_all=True, append_images=frames[1:], duration=33, loop=0)
     tmp.replace(path)
+
+
+EXPORTS = {"torchscript": ".pt", "export": ".pt2", "onnx": ".onnx"}
+
+
+def cmd_export(args: argparse.Namespace) -> None:
+    from torchagent import export
+
+    _, _, state = _load_run(args.run_dir)
+    out: Path = args.output or args.run_dir / f"champion{EXPORTS[args.format]}"
+    if args.format == "export" and out == args.run_dir / "champion.pt":
+        raise CLIError("champion.pt is the run's TorchScript file; choose another --output")
+    writer = {
+        "torchscript": export.export_torchscript,
+        "export": export.export_torch_export,
+        "onnx": export.export_onnx,
+    }[args.format]
+    try:
+        path = writer(state.champion, out)
+    except ImportError as err:
+        raise CLIError(str(err)) from None
+    except (OSError, ValueError, TypeError) as err:
+        raise CLIError(f"cannot export to {out}: {err}") from None
+    print(f"wrote {path}")
+
+
+def cmd_show(args: argparse.Namespace) -> None:
+    from torchagent.inspection import describe
+    from torchagent.logging import draw_genome
+
+    _, _, state = _load_run(args.run_dir)
+    print(describe(state.champion))
+    png: Path = args.png or args.run_dir / "champion.png"
+    try:
+        draw_genome(state.champion, png)
+    except ImportError as err:
+        raise CLIError(str(err)) from None
+    print(f"topology drawn in {png}")
 
 
 def cmd_problems(args: argparse.Namespace) -> None:
@@ -412,6 +451,17 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seed", type=int, default=1, help="seed of the fresh episode seeds")
     ev.add_argument("--render", type=Path, metavar="GIF", help="write one episode as a GIF")
     ev.set_defaults(func=cmd_eval)
+
+    exp = sub.add_parser("export", help="the champion as TorchScript, torch.export or ONNX")
+    exp.add_argument("run_dir", type=Path)
+    exp.add_argument("--format", choices=sorted(EXPORTS), default="torchscript")
+    exp.add_argument("--output", type=Path, help="file to write (default RUN_DIR/champion.*)")
+    exp.set_defaults(func=cmd_export)
+
+    show = sub.add_parser("show", help="the champion's nodes and edges, and its drawing")
+    show.add_argument("run_dir", type=Path)
+    show.add_argument("--png", type=Path, help="drawing to write (default RUN_DIR/champion.png)")
+    show.set_defaults(func=cmd_show)
 
     problems = sub.add_parser("problems", help="list the problems 'run' knows")
     problems.set_defaults(func=cmd_problems)

@@ -1,30 +1,310 @@
 """Take a network away as a plain PyTorch artefact.
 
-:func:`export_torchscript` writes a compiled genome as a TorchScript file. The file holds
-the whole program (code, weights, index buffers), so ``torch.jit.load(path)`` runs it in a
-process where torchagent is not installed. The loaded module keeps
-:class:`~torchagent.nn.GenomeModule`'s interface: ``module(obs)`` is one time step with
-the memory of Eq. 2 carried between calls, ``module.reset_state()`` starts an episode and
-``module.detach_state()`` truncates backpropagation through time.
+Three formats, each a single file that runs where torchagent is not installed, written
+atomically (temp file in the target's folder, then a rename: a failure never leaves a
+half-written file, and an existing file stays as it was):
+
+- :func:`export_torchscript`: a TorchScript file for ``torch.jit.load``. The loaded module
+  keeps :class:`~torchagent.nn.GenomeModule`'s stateful interface: ``module(obs)`` is one
+  time step with the memory of Eq. 2 carried between calls, ``module.reset_state()``
+  starts an episode and ``module.detach_state()`` truncates backpropagation through time.
+- :func:`export_torch_export`: a ``torch.export`` program for ``torch.export.load``.
+- :func:`export_onnx`: an ONNX model for onnxruntime or any ONNX runtime (the ``onnx``
+  extra: ``pip install torchagent[onnx]``).
+
+The torch.export and ONNX programs are functional, so the memory history of Eq. 2 is an
+explicit input and output (the step function :class:`GenomeStep`)::
+
+    out, u1, u2 = program(obs, u1, u2, first)
+
+    obs    (batch, n_inputs)   observations, in the program's dtype
+    u1     (batch, n_state)    U(t-1) returned by the previous step (any finite values,
+                               zeros say, where ``first`` is set: they are not read)
+    u2     (batch, n_state)    U(t-2) returned by the previous step (likewise)
+    first  (batch,) bool       True where this step starts an episode (the missing
+                               history equals U(t), Eq. 2); rows are independent, so
+                               environments of a vector reset one by one
+    out    (batch, n_outputs)  the output nodes' values in action order, each in [0, 1]
+
+with ``n_state`` the number of non-input nodes (outputs and hidden), in the layout of
+:class:`~torchagent.nn.GenomeModule`'s ``u1`` / ``u2`` buffers. An episode with
+torch.export, no torchagent needed::
+
+    extra = {"torchagent.json": ""}
+    program = torch.export.load("champion.pt2", extra_files=extra).module()
+    n_state = json.loads(extra["torchagent.json"])["n_state"]
+    u1 = u2 = torch.zeros(batch, n_state)
+    first = torch.ones(batch, dtype=torch.bool)
+    for obs in observations:
+        out, u1, u2 = program(obs, u1, u2, first)
+        first = torch.zeros(batch, dtype=torch.bool)
+
+and with onnxruntime, numpy arrays fed by name (``first`` of dtype bool)::
+
+    session = onnxruntime.InferenceSession("champion.onnx")
+    out, u1, u2 = session.run(None, {"obs": obs, "u1": u1, "u2": u2, "first": first})
+
+To reset one environment of a vector, set its row of ``first`` at its next step: its
+history rows are then ignored, whatever they hold. Observations must be 2-D (one
+observation is a batch of 1) and of the program's dtype.
+
+``n_state``, the sizes and the dtype are in each file's metadata (:data:`META_EXTRA_FILE`,
+a JSON object, with the genome file as :data:`GENOME_EXTRA_FILE`: extra files of the
+torch.export archive, ``metadata_props`` of the ONNX model) and in the input shapes. The
+batch dimension is dynamic (any size >= 1) unless a fixed ``batch`` is asked for.
 """
 
 from __future__ import annotations
 
+import importlib.util
+import json
 import os
 import tempfile
 import warnings
+from collections.abc import Callable
 from pathlib import Path
+from typing import IO, Any
 
 import torch
+from torch import Tensor, nn
 
 from torchagent.genome import Genome
-from torchagent.nn.module import GenomeModule, compile_genome
+from torchagent.nn.module import (
+    _ALL_MOD_SIGMOID,
+    _ALL_RAMP,
+    _ALL_SIGMOID,
+    _RAMP_MIX,
+    GenomeModule,
+    compile_genome,
+)
 
-__all__ = ["GENOME_EXTRA_FILE", "export_torchscript"]
+__all__ = [
+    "GENOME_EXTRA_FILE",
+    "META_EXTRA_FILE",
+    "STEP_INPUTS",
+    "STEP_OUTPUTS",
+    "GenomeStep",
+    "export_onnx",
+    "export_torch_export",
+    "export_torchscript",
+]
 
 GENOME_EXTRA_FILE = "genome.json"
-"""Name of the extra file in a TorchScript export that holds the genome file (JSON) of
-the exported weights; read it with ``torch.jit.load(path, _extra_files=...)``."""
+"""Name of the extra file in an export that holds the genome file (JSON) of the exported
+weights; read it with ``torch.jit.load(path, _extra_files=...)``,
+``torch.export.load(path, extra_files=...)`` or from the ONNX model's ``metadata_props``."""
+
+META_EXTRA_FILE = "torchagent.json"
+"""Name of the extra file (torch.export) or metadata key (ONNX) that holds the calling
+convention of a functional export as JSON: ``format``, ``inputs``, ``outputs``,
+``n_inputs``, ``n_outputs``, ``n_state``, ``dtype`` and ``batch`` (null when dynamic)."""
+
+META_FORMAT = "torchagent.step/1"
+"""The ``format`` entry of :data:`META_EXTRA_FILE`."""
+
+STEP_INPUTS: tuple[str, ...] = ("obs", "u1", "u2", "first")
+"""Input names of the functional step (the ONNX input names)."""
+
+STEP_OUTPUTS: tuple[str, ...] = ("out", "u1_new", "u2_new")
+"""Output names of the functional step (the ONNX output names)."""
+
+# A dynamic dimension is traced with an example of at least 2: torch.export specialises
+# sizes 0 and 1.
+_TRACE_BATCH = 2
+
+
+class GenomeStep(nn.Module):
+    """One time step of a compiled genome as a pure function of explicit state.
+
+    ``forward(obs, u1, u2, first) -> (out, u1_new, u2_new)`` (calling convention in the
+    module docstring) computes what :class:`~torchagent.nn.GenomeModule` computes, depth
+    by depth with the same dense or sparse sums, but reads the memory history of Eq. 2
+    from its arguments and returns the new one instead of keeping it in buffers: the
+    form ``torch.export`` and ONNX need. The weights are copied (detached) from the
+    module, which is left untouched.
+
+    Args:
+        module: the compiled genome.
+
+    Raises:
+        TypeError: ``module`` is not a GenomeModule.
+    """
+
+    n_inputs: int
+    n_outputs: int
+    n_state: int
+    const_value: Tensor
+    output_index: Tensor
+
+    def __init__(self, module: GenomeModule) -> None:
+        super().__init__()
+        if not isinstance(module, GenomeModule):
+            raise TypeError(f"GenomeStep needs a GenomeModule, got {type(module).__name__}")
+        self.n_inputs = module.n_inputs
+        self.n_outputs = module.n_outputs
+        self.n_state = module.n_noninput
+        self.n_const = module.n_const
+        self.dense = module.dense
+        self.layer_kind = list(module.layer_kind)
+        self.layer_memory = list(module.layer_memory)
+        self.node_sizes = list(module.node_sizes)
+        self.layer_width = list(module.layer_width)
+
+        def keep(name: str, tensor: Tensor) -> None:
+            self.register_buffer(name, tensor.detach().clone())
+
+        weight = module.weight.detach()
+        keep("const_value", module.const_value)
+        keep("output_index", module.output_index)
+        per_node = {
+            "scale": module.scale.split(self.node_sizes),
+            "ramp": module.is_ramp.split(self.node_sizes),
+            "c1": module.c1.split(self.node_sizes),
+            "c2": module.c2.split(self.node_sizes),
+            "keep": module.keep.split(self.node_sizes),
+        }
+        if self.dense:
+            flat = torch.zeros(module.dense_numel, dtype=weight.dtype, device=weight.device)
+            blocks = flat.scatter(0, module.dense_index, weight).split(module.block_numel)
+        else:
+            weights = weight.split(module.edge_sizes)
+            sources = module.src_index.split(module.edge_sizes)
+            targets = module.local_index.split(module.edge_sizes)
+        for li in range(module.n_layers):
+            n = self.node_sizes[li + 1]
+            if self.dense:
+                keep(f"block{li}", blocks[li].view(self.layer_width[li], n))
+            else:
+                keep(f"weight{li}", weights[li])
+                keep(f"source{li}", sources[li])
+                keep(f"target{li}", targets[li])
+            for name, pieces in per_node.items():
+                keep(f"{name}{li}", pieces[li + 1])
+
+    def forward(
+        self, obs: Tensor, u1: Tensor, u2: Tensor, first: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """One time step of every row (section II.A, Eq. 1-2).
+
+        Args:
+            obs: observations ``(batch, n_inputs)``.
+            u1: U(t-1), ``(batch, n_state)``.
+            u2: U(t-2), ``(batch, n_state)``.
+            first: ``(batch,)`` bool, True where an episode starts (history not read).
+
+        Returns:
+            ``(out, u1_new, u2_new)``: outputs ``(batch, n_outputs)`` and the history for
+            the next step.
+        """
+        buf: dict[str, Tensor] = dict(self.named_buffers())
+        ones = torch.ones_like(obs[:, :1])
+        start = first.reshape(-1, 1)
+        parts = [obs, ones]
+        sums: list[Tensor] = []
+        if self.n_const > 0:
+            const = ones * buf["const_value"]
+            parts.append(const)
+            sums.append(torch.zeros_like(const))
+        values = torch.cat(parts, 1)
+        offset = self.n_const
+        for li, kind in enumerate(self.layer_kind):
+            n = self.node_sizes[li + 1]
+            if self.dense:
+                u = values.matmul(buf[f"block{li}"])
+            else:
+                contrib = values.index_select(1, buf[f"source{li}"]) * buf[f"weight{li}"]
+                u = torch.zeros_like(ones.expand(-1, n)).index_add(1, buf[f"target{li}"], contrib)
+            sums.append(u)
+            v = u
+            if self.layer_memory[li]:
+                past = u1[:, offset : offset + n] * buf[f"c1{li}"]
+                past = past + u2[:, offset : offset + n] * buf[f"c2{li}"]
+                # At an episode's first step U(t-1) = U(t-2) = U(t): the differences of
+                # Eq. 2 vanish, so M = 0 keeps U and M = 1, 2 give 0.
+                v = torch.where(start, u * buf[f"keep{li}"], u + past)
+            # A depth of one activation skips the others, as in GenomeModule. The gain 4.9
+            # comes from a buffer of the program's dtype: exporters store a Python scalar
+            # as float32, off by 1e-7 in a float64 program.
+            if kind == _ALL_MOD_SIGMOID:
+                o = torch.sigmoid(v * buf[f"scale{li}"])
+            elif kind == _ALL_SIGMOID:
+                o = torch.sigmoid(v)
+            elif kind == _ALL_RAMP:
+                o = torch.clamp(v, 0.0, 1.0)
+            else:
+                o = torch.sigmoid(v * buf[f"scale{li}"])
+                if kind == _RAMP_MIX:
+                    o = torch.where(buf[f"ramp{li}"], torch.clamp(v, 0.0, 1.0), o)
+            values = torch.cat([values, o], 1)
+            offset += n
+        u_now = torch.cat(sums, 1)
+        # U(t-2) <- U(t-1), U(t-1) <- U(t); at the first step U(t-1) is U(t) itself.
+        u2_new = torch.where(start, u_now, u1)
+        return values.index_select(1, buf["output_index"]), u_now, u2_new
+
+    def example_inputs(self, batch: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Zero observations and history with every row starting an episode."""
+        dtype = self.const_value.dtype
+        device = self.const_value.device
+        return (
+            torch.zeros(batch, self.n_inputs, dtype=dtype, device=device),
+            torch.zeros(batch, self.n_state, dtype=dtype, device=device),
+            torch.zeros(batch, self.n_state, dtype=dtype, device=device),
+            torch.ones(batch, dtype=torch.bool, device=device),
+        )
+
+    def metadata(self, batch: int | None) -> dict[str, Any]:
+        """The calling convention as plain data (:data:`META_EXTRA_FILE`)."""
+        return {
+            "format": META_FORMAT,
+            "inputs": list(STEP_INPUTS),
+            "outputs": list(STEP_OUTPUTS),
+            "n_inputs": self.n_inputs,
+            "n_outputs": self.n_outputs,
+            "n_state": self.n_state,
+            "dtype": str(self.const_value.dtype).removeprefix("torch."),
+            "batch": batch,
+        }
+
+
+def _as_module(
+    module_or_genome: GenomeModule | Genome, dtype: torch.dtype, who: str
+) -> GenomeModule:
+    if isinstance(module_or_genome, Genome):
+        return compile_genome(module_or_genome, dtype=dtype)
+    if isinstance(module_or_genome, GenomeModule):
+        return module_or_genome
+    raise TypeError(
+        f"{who} needs a GenomeModule or a Genome, got {type(module_or_genome).__name__}"
+    )
+
+
+def _target(path: str | os.PathLike[str]) -> Path:
+    raw = os.fspath(path)
+    target = Path(raw)
+    if raw.endswith(("/", os.sep)) or target.is_dir():
+        raise IsADirectoryError(f"export path {raw!r} is a directory; give a file name")
+    return target
+
+
+def _check_batch(batch: int | None) -> None:
+    if batch is not None and (isinstance(batch, bool) or not isinstance(batch, int) or batch < 1):
+        raise ValueError(f"batch must be None (dynamic) or an integer >= 1, got {batch!r}")
+
+
+def _write_atomic(target: Path, write: Callable[[IO[bytes]], None]) -> None:
+    """``write(fh)`` into a temp file beside ``target``, then rename it over ``target``."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def export_torchscript(
@@ -61,19 +341,8 @@ def export_torchscript(
         IsADirectoryError: ``path`` is a directory (or ends with a path separator).
         ValueError: the genome is invalid, or the module's weights are not finite.
     """
-    if isinstance(module_or_genome, Genome):
-        module = compile_genome(module_or_genome, dtype=dtype)
-    elif isinstance(module_or_genome, GenomeModule):
-        module = module_or_genome
-    else:
-        raise TypeError(
-            "export_torchscript needs a GenomeModule or a Genome, "
-            f"got {type(module_or_genome).__name__}"
-        )
-    raw = os.fspath(path)
-    target = Path(raw)
-    if raw.endswith(("/", os.sep)) or target.is_dir():
-        raise IsADirectoryError(f"export path {raw!r} is a directory; give a file name")
+    module = _as_module(module_or_genome, dtype, "export_torchscript")
+    target = _target(path)
     genome_json = module.to_genome().to_json()
     with warnings.catch_warnings():
         # Recent torch releases deprecate TorchScript; its file format is still the one
@@ -83,15 +352,161 @@ def export_torchscript(
         # the original, so clearing its history leaves the caller's episode as it was.
         scripted = torch.jit.script(module)
         scripted.reset_state()
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                torch.jit.save(scripted, fh, _extra_files={GENOME_EXTRA_FILE: genome_json})
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, target)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        _write_atomic(
+            target,
+            lambda fh: torch.jit.save(scripted, fh, _extra_files={GENOME_EXTRA_FILE: genome_json}),
+        )
+    return target
+
+
+def _prepare(
+    module_or_genome: GenomeModule | Genome,
+    path: str | os.PathLike[str],
+    batch: int | None,
+    dtype: torch.dtype,
+    who: str,
+) -> tuple[GenomeStep, Path, dict[str, str], tuple[Tensor, ...], dict[str, Any] | None]:
+    """What both functional exports need: the step, the target, the metadata, example
+    inputs and the dynamic shapes (None for a fixed batch)."""
+    module = _as_module(module_or_genome, dtype, who)
+    target = _target(path)
+    _check_batch(batch)
+    meta = {GENOME_EXTRA_FILE: module.to_genome().to_json()}
+    step = GenomeStep(module).eval()
+    meta[META_EXTRA_FILE] = json.dumps(step.metadata(batch))
+    example = step.example_inputs(_TRACE_BATCH if batch is None else batch)
+    dynamic: dict[str, Any] | None = None
+    if batch is not None:
+        return step, target, meta, example, dynamic
+    rows = torch.export.Dim("batch", min=1)
+    dynamic = {name: {0: rows} for name in STEP_INPUTS}
+    return step, target, meta, example, dynamic
+
+
+def export_torch_export(
+    module_or_genome: GenomeModule | Genome,
+    path: str | os.PathLike[str],
+    *,
+    batch: int | None = None,
+    dtype: torch.dtype = torch.float32,
+) -> Path:
+    """Write a network as a ``torch.export`` program (``torch.export.save``).
+
+    The program is the functional step of :class:`GenomeStep`: ``program(obs, u1, u2,
+    first) -> (out, u1_new, u2_new)``, the memory history of Eq. 2 passed in and returned
+    (calling convention in this module's docstring). Load it with
+    ``torch.export.load(path).module()``; neither torchagent nor the genome is needed.
+    The genome with the exported weights and the calling convention are stored as the
+    extra files :data:`GENOME_EXTRA_FILE` and :data:`META_EXTRA_FILE` (read them with
+    ``torch.export.load(path, extra_files={name: ""})``).
+
+    The file is written atomically (temp file, then rename); missing parent folders are
+    created. ``module_or_genome`` is left untouched (its episode goes on). The program
+    runs on the module's device and dtype; its inputs must have that dtype.
+
+    Args:
+        module_or_genome: a compiled :class:`~torchagent.nn.GenomeModule`, or a genome,
+            compiled here.
+        path: the file to write (``.pt2`` is the usual suffix).
+        batch: None (the default) for a dynamic batch dimension, any size >= 1 at run
+            time; an integer fixes the program to that batch size.
+        dtype: the floating dtype when a genome is given (ignored for a module, which
+            keeps its own).
+
+    Returns:
+        The path written.
+
+    Raises:
+        TypeError: ``module_or_genome`` is neither a GenomeModule nor a Genome.
+        IsADirectoryError: ``path`` is a directory (or ends with a path separator).
+        ValueError: the genome is invalid, the module's weights are not finite, or
+            ``batch`` is neither None nor a positive integer.
+    """
+    step, target, meta, example, dynamic = _prepare(
+        module_or_genome, path, batch, dtype, "export_torch_export"
+    )
+    program = torch.export.export(step, example, dynamic_shapes=dynamic, strict=False)
+    _write_atomic(target, lambda fh: torch.export.save(program, fh, extra_files=meta))
+    return target
+
+
+def _require_onnx() -> None:
+    missing = [name for name in ("onnx", "onnxscript") if importlib.util.find_spec(name) is None]
+    if missing:
+        raise ImportError(
+            f"export_onnx needs the package(s) {', '.join(missing)}: pip install torchagent[onnx]"
+        )
+
+
+def export_onnx(
+    module_or_genome: GenomeModule | Genome,
+    path: str | os.PathLike[str],
+    *,
+    batch: int | None = None,
+    dtype: torch.dtype = torch.float32,
+    opset_version: int | None = None,
+) -> Path:
+    """Write a network as an ONNX model (``torch.onnx.export``, the dynamo exporter).
+
+    The model is the functional step of :class:`GenomeStep`, with the inputs ``obs``,
+    ``u1``, ``u2``, ``first`` and the outputs ``out``, ``u1_new``, ``u2_new`` (calling
+    convention in this module's docstring; ``first`` is a bool tensor). The genome with
+    the exported weights and the calling convention are stored in the model's
+    ``metadata_props`` under :data:`GENOME_EXTRA_FILE` and :data:`META_EXTRA_FILE`. The
+    weights are inside the one file (no external data).
+
+    The file is written atomically (temp file, then rename); missing parent folders are
+    created. ``module_or_genome`` is left untouched.
+
+    Args:
+        module_or_genome: a compiled :class:`~torchagent.nn.GenomeModule`, or a genome,
+            compiled here.
+        path: the file to write (``.onnx``).
+        batch: None (the default) for a dynamic batch dimension; an integer fixes it.
+        dtype: the floating dtype when a genome is given (ignored for a module, which
+            keeps its own); float32 and float64 both run in onnxruntime.
+        opset_version: the ONNX opset; None for the exporter's default.
+
+    Returns:
+        The path written.
+
+    Raises:
+        ImportError: the packages ``onnx`` and ``onnxscript`` are missing (the ``onnx``
+            extra: ``pip install torchagent[onnx]``).
+        TypeError: ``module_or_genome`` is neither a GenomeModule nor a Genome.
+        IsADirectoryError: ``path`` is a directory (or ends with a path separator).
+        ValueError: the genome is invalid, the module's weights are not finite, or
+            ``batch`` is neither None nor a positive integer.
+    """
+    step, target, meta, example, dynamic = _prepare(
+        module_or_genome, path, batch, dtype, "export_onnx"
+    )
+    _require_onnx()
+    with warnings.catch_warnings():
+        # The four inputs share one batch dimension on purpose; the exporter says so.
+        warnings.filterwarnings("ignore", r".*axis name", UserWarning)
+        program = torch.onnx.export(
+            step,
+            example,
+            None,
+            dynamo=True,
+            input_names=list(STEP_INPUTS),
+            output_names=list(STEP_OUTPUTS),
+            dynamic_shapes=dynamic,
+            opset_version=opset_version,
+            external_data=False,
+            verbose=False,
+        )
+    assert program is not None  # the dynamo exporter always returns its program
+    proto = program.model_proto
+    for key, value in meta.items():
+        entry = proto.metadata_props.add()
+        entry.key = key
+        entry.value = value
+    data = proto.SerializeToString()
+
+    def write(fh: IO[bytes]) -> None:
+        fh.write(data)
+
+    _write_atomic(target, write)
     return target
