@@ -7,6 +7,7 @@ The classic-control tasks run on the bit-exact numpy re-implementations of
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 from problems import classic_control
@@ -19,6 +20,7 @@ def make_problem(
     scenarios: int = 5,
     progressive: bool = True,
     threshold: float = 0.8,
+    env_kwargs: Mapping[str, Any] | None = None,
     **kwargs: Any,
 ) -> EpisodicProblem:
     """The problem of Gymnasium env ``env_id``.
@@ -28,13 +30,14 @@ def make_problem(
         scenarios: N_s, the scenarios per evaluation (Eq. 13).
         progressive: progressive (True) or full evaluation.
         threshold: the pass ratio of the progressive evaluation.
+        env_kwargs: keyword arguments for ``gymnasium.make`` (Gymnasium-vector envs only).
         kwargs: passed to :class:`~torchagent.evaluation.EpisodicProblem` (backend, ...).
 
     Raises:
         ValueError: an unknown env id or unsupported spaces.
     """
     probe: Any
-    if env_id in classic_control.KNOWN_ENV_IDS:
+    if env_id in classic_control.KNOWN_ENV_IDS and not env_kwargs:
         probe = classic_control.make_batched(env_id, 1)
 
         def make_env(n: int) -> Any:
@@ -43,11 +46,11 @@ def make_problem(
     else:
         from problems import gym_envs
 
-        probe = gym_envs.make_vector(env_id, 1, asynchronous=False)
+        probe = gym_envs.make_vector(env_id, 1, asynchronous=False, env_kwargs=env_kwargs)
         probe.close()
 
         def make_env(n: int) -> Any:
-            return gym_envs.make_vector(env_id, n)
+            return gym_envs.make_vector(env_id, n, env_kwargs=env_kwargs)
 
     return EpisodicProblem(
         make_env,

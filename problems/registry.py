@@ -23,12 +23,14 @@ class ProblemSpec:
         description: one line for ``torchagent problems``.
         make: builds the problem (keyword arguments: run settings such as ``scenarios``).
         config: AgentConfig fields that differ from the library defaults for this problem.
+        env_id: the Gymnasium env behind it, if any.
     """
 
     name: str
     description: str
     make: Callable[..., Problem]
     config: Mapping[str, Any] = field(default_factory=dict)
+    env_id: str | None = None
 
 
 def _xor(**_: Any) -> Problem:
@@ -37,11 +39,11 @@ def _xor(**_: Any) -> Problem:
     return XOR()
 
 
-def _env(env_id: str) -> Callable[..., Problem]:
+def _env(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> Callable[..., Problem]:
     def make(**kwargs: Any) -> Problem:
         from problems.control import make_problem
 
-        return make_problem(env_id, **kwargs)
+        return make_problem(env_id, env_kwargs=env_kwargs, **kwargs)
 
     return make
 
@@ -62,32 +64,54 @@ _SPECS: dict[str, ProblemSpec] = {
         # starts, those of full runs -94.6, -84.7, -87.2 (training fitness -65, the
         # paper's -65.2): with rewards < 0, one lucky first episode decides too much.
         {"population_size": 200, "generations": 50, "progressive": False},
+        env_id="Acrobot-v1",
     ),
     "mountain_car": ProblemSpec(
         "mountain_car",
         "MountainCarContinuous-v0, drive up the hill with little energy (paper IV)",
         _env("MountainCarContinuous-v0"),
         {"population_size": 50, "generations": 50},  # the paper's section IV-C
+        env_id="MountainCarContinuous-v0",
     ),
     "mountain_car_discrete": ProblemSpec(
         "mountain_car_discrete",
         "MountainCar-v0, the discrete-action hill climb",
         _env("MountainCar-v0"),
         {"population_size": 200, "generations": 50},
+        env_id="MountainCar-v0",
     ),
     "cartpole": ProblemSpec(
         "cartpole",
         "CartPole-v1, balance the pole for 500 steps",
         _env("CartPole-v1"),
         {"population_size": 100, "generations": 30},
+        env_id="CartPole-v1",
     ),
     "pendulum": ProblemSpec(
         "pendulum",
         "Pendulum-v1, swing up and hold",
         _env("Pendulum-v1"),
         {"population_size": 200, "generations": 50},
+        env_id="Pendulum-v1",
     ),
 }
+
+
+def _box2d() -> None:
+    from problems.gym_envs import PAPER_BENCHMARKS
+
+    for b in PAPER_BENCHMARKS.values():
+        if b.name not in _SPECS:
+            _SPECS[b.name] = ProblemSpec(
+                b.name,
+                f"{b.env_id}{' ' + str(b.env_kwargs) if b.env_kwargs else ''}: {b.description}",
+                _env(b.env_id, b.env_kwargs),
+                {"population_size": b.population_size, "generations": b.generations},
+                env_id=b.env_id,
+            )
+
+
+_box2d()
 
 
 def register(spec: ProblemSpec) -> None:
@@ -117,7 +141,7 @@ def get(name: str) -> ProblemSpec:
     if spec is not None:
         return spec
     if _is_env_id(name):
-        return ProblemSpec(name, f"Gymnasium env {name}", _env(name))
+        return ProblemSpec(name, f"Gymnasium env {name}", _env(name), env_id=name)
     raise ValueError(
         f"unknown problem {name!r}; known problems: {', '.join(names())}, "
         "or any registered Gymnasium env id (run 'torchagent problems' to list them)"

@@ -187,15 +187,28 @@ def _load_spec(name: str) -> Any:
         raise CLIError(str(err)) from None
 
 
-def _make_problem(spec: Any, config: AgentConfig) -> Any:
+def _make_problem(spec: Any, config: AgentConfig, device: str | None = None) -> Any:
+    extra = {} if device is None else {"device": device}
     try:
         return spec.make(
             scenarios=config.scenarios,
             progressive=config.progressive,
             threshold=config.progress_threshold,
+            **extra,
         )
-    except ValueError as err:
+    except (ValueError, RuntimeError) as err:  # torch.device raises RuntimeError
         raise CLIError(f"cannot set up {spec.name}: {err}") from None
+
+
+def _env_entry_point(name: str) -> str:
+    """The Gymnasium entry point of a problem's env ('' for other problems)."""
+    import gymnasium
+
+    env_id = _load_spec(name).env_id or name
+    try:
+        return str(gymnasium.spec(env_id).entry_point)
+    except Exception:  # not a Gymnasium id
+        return ""
 
 
 def _evolve(agent: Agent, root: Path, generations: int, quiet: bool) -> None:
@@ -242,7 +255,9 @@ def cmd_run(args: argparse.Namespace) -> None:
             f"'torchagent resume {root}' or choose another --run-dir"
         )
     run_settings = {"problem": spec.name, "seed": args.seed}
-    problem = _make_problem(spec, config)
+    problem = _make_problem(spec, config, args.device)
+    if hasattr(problem, "progress") and "Box2D" in _env_entry_point(spec.name):
+        problem.progress = not args.quiet  # long evaluations: a bar over the rounds
     agent = Agent(problem, config, seed=args.seed)
     root.mkdir(parents=True, exist_ok=True)
     atomic_write_text(root / "config.toml", config_toml(run_settings, config))
@@ -435,6 +450,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="play every scenario (default: progressive, Eq. 13)",
     )
+    run.add_argument("--device", help="where the networks run, e.g. cuda (default: CPU)")
     run.add_argument("--run-dir", type=Path, help="where to write (default runs/NAME-seedS)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=cmd_run)

@@ -270,8 +270,12 @@ class EpisodicProblem:
         progressive: progressive (True) or full evaluation.
         threshold: the pass ratio (0.8 in the paper).
         backend, dtype, threads: the PopulationNet settings (``"auto"``: numba on CPU).
+        device: where the networks run (None: the CPU); a CUDA device uses the torch
+            backend, the environments stay where they are (numpy on the CPU).
         max_steps: a cap on episode length (None: the env's own time limit).
         name: for messages and reports.
+        progress: show a tqdm bar over the scenario rounds of each evaluation (for long
+            ones, such as the Box2D tasks); off by default.
 
     Raises:
         ValueError: bad spaces or settings.
@@ -289,8 +293,10 @@ class EpisodicProblem:
         backend: Literal["auto", "torch", "numba"] = "auto",
         dtype: torch.dtype = torch.float32,
         threads: int | None = 1,
+        device: torch.device | str | None = None,
         max_steps: int | None = None,
         name: str = "episodic",
+        progress: bool = False,
     ) -> None:
         if scenarios < 1:
             raise ValueError(f"scenarios must be >= 1, got {scenarios}")
@@ -307,8 +313,12 @@ class EpisodicProblem:
         self.backend = backend
         self.dtype = dtype
         self.threads = threads
+        self.device = None if device is None else torch.device(device)
+        if self.device is not None and self.device.type != "cpu" and backend == "numba":
+            raise ValueError(f"the numba backend runs on the CPU only, not on {self.device}")
         self.max_steps = max_steps
         self.name = name
+        self.progress = progress
 
     def scenario_seeds(self, rng: np.random.Generator, state: dict[str, Any]) -> list[int]:
         """The run's N_s scenario seeds, drawn from ``rng`` on first use."""
@@ -322,8 +332,14 @@ class EpisodicProblem:
     def _play(self, genomes: Sequence[Genome], seeds: Sequence[int]) -> Rollout:
         """Every genome on every seed: rows genome-major, ``len(seeds)`` rows per genome."""
         e = len(seeds)
+        on_cpu = self.device is None or self.device.type == "cpu"
         net = PopulationNet(
-            genomes, e, backend=self.backend, dtype=self.dtype, threads=self.threads
+            genomes,
+            e,
+            backend=self.backend if on_cpu else "torch",
+            dtype=self.dtype,
+            device=self.device,
+            threads=self.threads if on_cpu and self.backend != "torch" else None,
         )
         env = self.make_env(len(genomes) * e)
         try:
@@ -369,8 +385,17 @@ class EpisodicProblem:
             episodes, env_steps = g * self.scenarios, out.env_steps
             best = np.maximum(best, rewards.max(axis=0)).tolist()
         else:
+            from tqdm import tqdm
+
             active = np.arange(g)
-            for j in range(self.scenarios):
+            rounds = tqdm(
+                range(self.scenarios),
+                desc="scenarios",
+                unit="round",
+                leave=False,
+                disable=not self.progress,
+            )
+            for j in rounds:
                 if active.size == 0:
                     break
                 out = self._play([genomes[int(i)] for i in active], [seeds[j]])
