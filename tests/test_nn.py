@@ -438,3 +438,28 @@ def test_random_genome_is_valid_and_seeded() -> None:
         g = random_genome(np.random.default_rng(seed), 3, 2, int(seed % 9))
         g.validate()
         assert g.num_hidden == seed % 9
+
+
+def test_double_after_a_float32_build_matches_the_reference_in_float64() -> None:
+    # The sigmoid scale 4.9 must be re-derived in float64, not widened from float32.
+    for seed in range(8):
+        _check_double_after_build(seed)
+
+
+def _check_double_after_build(seed: int) -> None:
+    genome = random_genome(np.random.default_rng(seed), n_inputs=3, n_outputs=2, n_hidden=12)
+    module = compile_genome(genome).double()
+    rng = np.random.default_rng(100 + seed)
+    xs = rng.normal(0.0, 1.0, (10, 3))
+    # The weights were rounded to float32 at the build: the reference uses those values.
+    w = module.weight.detach().tolist()
+    edges = {}
+    for k, innov in enumerate(module.innovations):
+        e = genome.edges[innov]
+        edges[innov] = EdgeGene(e.source, e.target, w[k], innov)
+    rounded = Genome(genome.n_inputs, genome.n_outputs, genome.nodes, dict(sorted(edges.items())))
+    ref = evaluate_sequence(rounded, xs.tolist())
+    with torch.no_grad():
+        out = [module(torch.tensor(x[None], dtype=torch.float64))[0].tolist() for x in xs]
+    assert np.max(np.abs(np.array(out) - np.array(ref))) < 1e-12
+    torch.jit.script(module)  # still scriptable

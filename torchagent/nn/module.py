@@ -21,7 +21,7 @@ The semantics are those of :mod:`torchagent.reference`, which the tests hold thi
 """
 
 import math
-from typing import Literal
+from typing import Any, Literal
 
 import torch
 from torch import Tensor, nn
@@ -241,6 +241,9 @@ class GenomeModule(nn.Module):
         def floats(values: list[float]) -> Tensor:
             return torch.tensor(values, dtype=dtype, device=device)
 
+        # Kept as Python floats so that a dtype change re-derives the scales exactly
+        # (4.9 rounded to float32 and widened is not 4.9 in float64); see _apply.
+        self._scale_values = [SIGMOID_SCALE[a] for a in acts]
         buffers: dict[str, Tensor] = {
             "node_ids": index(order),
             "src_index": index([position[e.source] for e in edges]),
@@ -258,7 +261,7 @@ class GenomeModule(nn.Module):
                 ]
             ),
             "local_index": index([local[e.target] for e in edges]),
-            "scale": floats([SIGMOID_SCALE[a] for a in acts]),
+            "scale": floats(self._scale_values),
             "is_ramp": torch.tensor(
                 [a == Activation.RAMP for a in acts], dtype=torch.bool, device=device
             ),
@@ -440,6 +443,11 @@ class GenomeModule(nn.Module):
         return Genome.build(
             self.genome.n_inputs, self.genome.n_outputs, self.genome.nodes.values(), edges
         )
+
+    def _apply(self, fn: Any, recurse: bool = True) -> "GenomeModule":  # noqa: UP037
+        super()._apply(fn, recurse)
+        self.scale = torch.tensor(self._scale_values, dtype=self.scale.dtype).to(self.scale.device)
+        return self
 
     def extra_repr(self) -> str:
         mems = self.memory.tolist()
