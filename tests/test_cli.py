@@ -218,3 +218,29 @@ def test_export_and_show(tmp_path: Path) -> None:
     assert (tmp_path / "topology.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     bad = cli("export", tmp_path / "missing", "--format", "torchscript")
     assert bad.returncode == 2 and "no run directory" in bad.stderr
+
+
+def test_config_file_and_set_override_it(tmp_path: Path) -> None:
+    cfg = tmp_path / "my.toml"
+    cfg.write_text("[config]\npopulation_size = 14\nk_i = 0.3\nmemory = false\n")
+    run_dir = tmp_path / "c"
+    out = cli(
+        "run",
+        "xor",
+        "--generations",
+        "1",
+        "--config",
+        cfg,
+        "--set",
+        "k_i=0.05",
+        "--run-dir",
+        run_dir,
+        "--quiet",
+    )
+    assert out.returncode == 0, out.stderr
+    state = load_checkpoint(run_dir / "checkpoints" / "latest.pt")
+    assert state.config.population_size == 14 and state.config.k_i == 0.05
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[config]\nno_such_field = 1\n")
+    out = cli("run", "xor", "--config", bad, "--run-dir", tmp_path / "d", "--quiet")
+    assert out.returncode == 2 and "no_such_field" in out.stderr
