@@ -39,6 +39,12 @@ def _xor(**_: Any) -> Problem:
     return XOR()
 
 
+def _uav(**kwargs: Any) -> Problem:
+    from problems.uav import make_problem
+
+    return make_problem(**kwargs)
+
+
 def _env(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> Callable[..., Problem]:
     def make(**kwargs: Any) -> Problem:
         from problems.control import make_problem
@@ -93,6 +99,15 @@ _SPECS: dict[str, ProblemSpec] = {
         _env("Pendulum-v1"),
         {"population_size": 200, "generations": 50},
         env_id="Pendulum-v1",
+    ),
+    "uav": ProblemSpec(
+        "uav",
+        "UAV-UAV reciprocal collision avoidance, minimum detection range (paper V)",
+        _uav,
+        # Population 100 as in the paper's section V. Memory off: every evaluation is an
+        # episode's first step, where a memory node sees a zero derivative and only
+        # outputs a constant (as for XOR).
+        {"population_size": 100, "generations": 30, "memory": False},
     ),
 }
 
