@@ -302,7 +302,8 @@ class Agent:
             st.phase = "stage2"
         else:
             stats = self._after_stage2()
-        self._timings[f"after_{phase}"] = time.perf_counter() - t0
+        if phase != "stage2":  # _after_stage2 times its two parts itself
+            self._timings[f"after_{phase}"] = time.perf_counter() - t0
         if stats is not None:
             stats.update({f"time/{k}": v for k, v in self._timings.items()})
             self._timings = {}
@@ -532,8 +533,11 @@ class Agent:
         )
         self._update_champion()
         st.phase = "stage1"
-        self._timings["controllers"] = time.perf_counter() - t0
-        return self._stats(fit, vectors, d_desired, i_be, i_av)
+        t1 = time.perf_counter()
+        self._timings["speciation_and_controllers"] = t1 - t0
+        stats = self._stats(fit, vectors, d_desired, i_be, i_av)
+        self._timings["statistics"] = time.perf_counter() - t1
+        return stats
 
     # ------------------------------------------------------------------ helpers
     def _update_champion(self) -> None:

@@ -48,10 +48,10 @@ _DERIVED = ("cost/seconds_per_generation", "cost/env_steps_per_second")
 class _GenerationClock:
     """Wall-clock seconds per generation and env-step throughput, between calls.
 
-    The stats' own ``time/*`` entries are not summed: they nest (``time/controllers`` runs
-    inside ``time/after_stage2``) and they leave out the callbacks, so wall time between
-    two calls is the honest figure (it is what CleanRL's SPS measures). The first call is
-    measured from the reporter's creation.
+    The stats' own ``time/*`` entries are not summed: they leave out the callbacks (and
+    the checkpoints they write), so wall time between two calls is the honest figure (it
+    is what CleanRL's SPS measures). The first call is measured from the reporter's
+    creation.
     """
 
     def __init__(self) -> None:
