@@ -78,6 +78,8 @@ from gymnasium.envs.classic_control.mountain_car import MountainCarEnv
 from gymnasium.envs.classic_control.pendulum import PendulumEnv
 from gymnasium.utils import seeding
 
+from problems._batch import check_seeds, mask_rows
+
 __all__ = [
     "KNOWN_ENV_IDS",
     "NumpyClassicControl",
@@ -712,18 +714,7 @@ class _BatchedBase:
 
     def _reset_rows(self, seed: Sequence[int] | npt.ArrayLike | None, mask: Any) -> Ints:
         """Indices of the copies to reset; reseeds their generators and returns them."""
-        if mask is None:
-            rows = np.arange(self.num_envs)
-        else:
-            if isinstance(mask, torch.Tensor):
-                mask = mask.detach().cpu().numpy()
-            m = np.asarray(mask)
-            if m.dtype != np.bool_ or m.shape != (self.num_envs,):
-                raise ValueError(
-                    f"mask must be a boolean array of shape ({self.num_envs},), "
-                    f"got dtype {m.dtype} and shape {m.shape}"
-                )
-            rows = np.flatnonzero(m)
+        rows = mask_rows(mask, self.num_envs)
         if seed is None:
             unseeded = [int(i) for i in rows if self._rngs[i] is None]
             if unseeded:
@@ -731,33 +722,10 @@ class _BatchedBase:
                     f"copies {unseeded[:10]} have never been seeded; pass seed=[one int per env]"
                 )
             return rows
-        seeds = self._check_seeds(seed, rows)
+        seeds = check_seeds(seed, rows, self.num_envs)
         for i, s in zip(rows, seeds, strict=True):
             self._rngs[i] = seeding.np_random(s)[0]
         return rows
-
-    def _check_seeds(self, seed: Sequence[int] | npt.ArrayLike, rows: Ints) -> list[int]:
-        if isinstance(seed, int | np.integer):
-            raise ValueError(
-                f"seed must hold one int per env ({self.num_envs}), got the single int {seed}"
-            )
-        arr = np.asarray(seed, dtype=object)
-        if arr.ndim != 1:
-            raise ValueError(f"seed must be a flat sequence of ints, got {seed!r}")
-        values = list(arr)
-        if len(values) == self.num_envs:
-            values = [values[i] for i in rows]
-        elif len(values) != len(rows):
-            expected = str(self.num_envs)
-            if len(rows) != self.num_envs:
-                expected += f" (or {len(rows)}, one per masked env)"
-            raise ValueError(f"got {len(values)} seeds, expected {expected}")
-        out = []
-        for s in values:
-            if isinstance(s, bool | np.bool_) or not isinstance(s, int | np.integer) or s < 0:
-                raise ValueError(f"each seed must be a non-negative int, got {s!r}")
-            out.append(int(s))
-        return out
 
     def _initial_states(self, rows: Ints) -> F64:
         out = np.empty((self._physics.state_dim, len(rows)))

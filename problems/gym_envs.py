@@ -91,6 +91,8 @@ import numpy.typing as npt
 from gymnasium import spaces
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
 
+from problems._batch import check_seeds, mask_rows
+
 __all__ = [
     "PAPER_BENCHMARKS",
     "Benchmark",
@@ -270,40 +272,6 @@ class GymVectorEnv:
         if self._closed:
             raise RuntimeError(f"{self!r} is closed")
 
-    def _reset_rows(self, mask: Any) -> Ints:
-        if mask is None:
-            return np.arange(self.num_envs)
-        m = np.asarray(mask)
-        if m.dtype != np.bool_ or m.shape != (self.num_envs,):
-            raise ValueError(
-                f"mask must be a boolean array of shape ({self.num_envs},), "
-                f"got dtype {m.dtype} and shape {m.shape}"
-            )
-        return np.flatnonzero(m)
-
-    def _check_seeds(self, seed: Sequence[int] | npt.ArrayLike, rows: Ints) -> list[int]:
-        if isinstance(seed, int | np.integer):
-            raise ValueError(
-                f"seed must hold one int per env ({self.num_envs}), got the single int {seed}"
-            )
-        arr = np.asarray(seed, dtype=object)
-        if arr.ndim != 1:
-            raise ValueError(f"seed must be a flat sequence of ints, got {seed!r}")
-        values = list(arr)
-        if len(values) == self.num_envs:
-            values = [values[i] for i in rows]
-        elif len(values) != len(rows):
-            expected = str(self.num_envs)
-            if len(rows) != self.num_envs:
-                expected += f" (or {len(rows)}, one per masked env)"
-            raise ValueError(f"got {len(values)} seeds, expected {expected}")
-        out = []
-        for s in values:
-            if isinstance(s, bool | np.bool_) or not isinstance(s, int | np.integer) or s < 0:
-                raise ValueError(f"each seed must be a non-negative int, got {s!r}")
-            out.append(int(s))
-        return out
-
     def reset(
         self, seed: Sequence[int] | npt.ArrayLike | None = None, mask: npt.ArrayLike | None = None
     ) -> npt.NDArray[Any]:
@@ -326,7 +294,7 @@ class GymVectorEnv:
             RuntimeError: If closed.
         """
         self._check_open()
-        rows = self._reset_rows(mask)
+        rows = mask_rows(mask, self.num_envs)
         if seed is None:
             unseeded = [int(i) for i in rows if not self._seeded[i]]
             if unseeded:
@@ -336,7 +304,7 @@ class GymVectorEnv:
             per_env: list[int | None] = [None] * self.num_envs
         else:
             per_env = [None] * self.num_envs
-            for i, s in zip(rows, self._check_seeds(seed, rows), strict=True):
+            for i, s in zip(rows, check_seeds(seed, rows, self.num_envs), strict=True):
                 per_env[i] = s
         if len(rows) == 0:
             return self._obs.copy()
