@@ -10,7 +10,6 @@ checkpoint intact, and carries a format version checked on load.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +18,7 @@ import torch
 
 from torchagent.config import AgentConfig
 from torchagent.evolution import EvolutionState
-from torchagent.genome import Genome
+from torchagent.genome import Genome, atomic_write
 from torchagent.innovation import InnovationRegistry
 
 FORMAT = "torchagent.checkpoint/1"
@@ -99,19 +98,8 @@ def state_from_data(data: Any) -> EvolutionState:
 
 def save_checkpoint(state: EvolutionState, path: str | os.PathLike[str]) -> Path:
     """Write the state atomically; returns the path."""
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    try:
-        torch.save(state_to_data(state), tmp)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return target
+    data = state_to_data(state)
+    return atomic_write(Path(path), lambda fh: torch.save(data, fh))
 
 
 def load_checkpoint(path: str | os.PathLike[str]) -> EvolutionState:

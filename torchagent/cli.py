@@ -31,7 +31,7 @@ from typing import Any, get_args, get_type_hints
 
 from torchagent.config import AgentConfig
 from torchagent.evolution import Agent, Stats
-from torchagent.genome import atomic_write_text
+from torchagent.genome import atomic_write, atomic_write_text
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -375,10 +375,12 @@ def render_gif(problem: Any, genome: Any, seed: int, path: Path) -> None:
         done = term or trunc
         frames.append(Image.fromarray(np.asarray(env.render())))
     env.close()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    frames[0].save(tmp, format="GIF", save_all=True, append_images=frames[1:], duration=33, loop=0)
-    tmp.replace(path)
+    atomic_write(
+        path,
+        lambda fh: frames[0].save(
+            fh, format="GIF", save_all=True, append_images=frames[1:], duration=33, loop=0
+        ),
+    )
 
 
 EXPORTS = {"torchscript": ".pt", "export": ".pt2", "onnx": ".onnx"}

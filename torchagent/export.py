@@ -59,16 +59,14 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
-import tempfile
 import warnings
-from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
 import torch
 from torch import Tensor, nn
 
-from torchagent.genome import Genome
+from torchagent.genome import Genome, atomic_write
 from torchagent.nn.module import (
     _ALL_MOD_SIGMOID,
     _ALL_RAMP,
@@ -292,21 +290,6 @@ def _check_batch(batch: int | None) -> None:
         raise ValueError(f"batch must be None (dynamic) or an integer >= 1, got {batch!r}")
 
 
-def _write_atomic(target: Path, write: Callable[[IO[bytes]], None]) -> None:
-    """``write(fh)`` into a temp file beside ``target``, then rename it over ``target``."""
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def export_torchscript(
     module_or_genome: GenomeModule | Genome,
     path: str | os.PathLike[str],
@@ -352,7 +335,7 @@ def export_torchscript(
         # the original, so clearing its history leaves the caller's episode as it was.
         scripted = torch.jit.script(module)
         scripted.reset_state()
-        _write_atomic(
+        atomic_write(
             target,
             lambda fh: torch.jit.save(scripted, fh, _extra_files={GENOME_EXTRA_FILE: genome_json}),
         )
@@ -426,7 +409,7 @@ def export_torch_export(
         module_or_genome, path, batch, dtype, "export_torch_export"
     )
     program = torch.export.export(step, example, dynamic_shapes=dynamic, strict=False)
-    _write_atomic(target, lambda fh: torch.export.save(program, fh, extra_files=meta))
+    atomic_write(target, lambda fh: torch.export.save(program, fh, extra_files=meta))
     return target
 
 
@@ -508,5 +491,5 @@ def export_onnx(
     def write(fh: IO[bytes]) -> None:
         fh.write(data)
 
-    _write_atomic(target, write)
+    atomic_write(target, write)
     return target
