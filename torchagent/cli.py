@@ -264,8 +264,8 @@ def cmd_run(args: argparse.Namespace) -> None:
     _evolve(agent, root, config.generations, args.quiet)
 
 
-def cmd_resume(args: argparse.Namespace) -> None:
-    root: Path = args.run_dir
+def _read_run(root: Path) -> tuple[Any, AgentConfig]:
+    """(problem spec, config) of the run directory ``root``, from its config.toml."""
     if not root.is_dir():
         raise CLIError(f"no run directory at {root}")
     try:
@@ -275,10 +275,14 @@ def cmd_resume(args: argparse.Namespace) -> None:
     name = settings.get("run", {}).get("problem")
     if not isinstance(name, str):
         raise CLIError(f"{root}/config.toml has no [run] problem")
-    spec = _load_spec(name)
+    return _load_spec(name), resolve_config({}, None, settings.get("config", {}))
+
+
+def cmd_resume(args: argparse.Namespace) -> None:
+    root: Path = args.run_dir
+    spec, config = _read_run(root)
+    problem = _make_problem(spec, config)
     try:
-        config = resolve_config({}, None, settings.get("config", {}))
-        problem = _make_problem(spec, config)
         agent = Agent.resume(root / "checkpoints" / "latest.pt", problem)
     except (FileNotFoundError, ValueError) as err:
         raise CLIError(str(err)) from None
@@ -287,20 +291,10 @@ def cmd_resume(args: argparse.Namespace) -> None:
 
 
 def _load_run(root: Path) -> tuple[Any, AgentConfig, Any]:
-    """(problem spec, config, EvolutionState) of the run in ``root``."""
+    """(problem spec, config, EvolutionState) of the run in ``root``, with a champion."""
     from torchagent.checkpoint import load_checkpoint
 
-    if not root.is_dir():
-        raise CLIError(f"no run directory at {root}")
-    try:
-        settings = tomllib.loads((root / "config.toml").read_text())
-    except (OSError, tomllib.TOMLDecodeError) as err:
-        raise CLIError(f"{root}: cannot read config.toml ({err})") from None
-    name = settings.get("run", {}).get("problem")
-    if not isinstance(name, str):
-        raise CLIError(f"{root}/config.toml has no [run] problem")
-    spec = _load_spec(name)
-    config = resolve_config({}, None, settings.get("config", {}))
+    spec, config = _read_run(root)
     try:
         state = load_checkpoint(root / "checkpoints" / "latest.pt")
     except (FileNotFoundError, ValueError) as err:

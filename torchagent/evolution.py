@@ -432,23 +432,8 @@ class Agent:
             pairs = selection.tournament_select(fit[members], st.n_t, st.n_w, n_children, st.rng)
             for a, b in pairs:
                 pa, pb = st.genomes[members[a]], st.genomes[members[b]]
-                if st.rng.random() < c.crossover_rate:
-                    base = crossover(pa, _fitness(pa), pb, _fitness(pb), st.rng)
-                else:
-                    base = pa
-                child = mutate(
-                    base,
-                    rates,
-                    c.weight_sigma,
-                    st.registry,
-                    st.rng,
-                    memory=c.memory,
-                    removal=c.pruning,
-                )
-                # A mutated genome is new; an unmutated one may equal a parent.
-                new_genomes.append(
-                    _keep_fitness_if_unchanged(child, pa, pb) if child is base else child
-                )
+                cross = bool(st.rng.random() < c.crossover_rate)
+                new_genomes.append(self._offspring(pa, pb, rates, cross))
                 new_niche.append(k)
                 new_elite.append(False)
         st.genomes, st.niche, st.elite = new_genomes, new_niche, new_elite
@@ -460,7 +445,6 @@ class Agent:
         assignment = np.asarray(st.niche)
         niche_ids = sorted(set(st.niche))
         if len(niche_ids) < 2:
-            st.phase = "stage2"
             return
         champions = {
             k: int(np.flatnonzero(assignment == k)[np.argmax(fit[assignment == k])])
@@ -468,27 +452,16 @@ class Agent:
         }
         protected = set(np.flatnonzero(st.elite).tolist()) | set(champions.values())
         anchor_vectors = np.asarray(st.anchor_vectors, dtype=np.int64)
+        weights = speciation.distance_weights(c.alpha_p, c.alpha_e)  # Eq. 5 as a dot product
         rates = st.mutation_rates()
         genomes = list(st.genomes)
         for k in niche_ids:
             others = [j for j in niche_ids if j != k]
             partner = others[int(st.rng.integers(len(others)))]
             a, b = genomes[champions[k]], genomes[champions[partner]]
-            base = crossover(a, _fitness(a), b, _fitness(b), st.rng)
-            child = mutate(
-                base,
-                rates,
-                c.weight_sigma,
-                st.registry,
-                st.rng,
-                memory=c.memory,
-                removal=c.pruning,
-            )
-            if child is base:
-                child = _keep_fitness_if_unchanged(child, a, b)
+            child = self._offspring(a, b, rates, cross=True)
             diff = np.abs(anchor_vectors - speciation.count_vectors([child])[0])
-            cut = speciation.N_NODE_COUNTS
-            dists = c.alpha_p * diff[:, :cut].sum(1) + c.alpha_e * diff[:, cut:].sum(1)
+            dists = diff @ weights
             # The nearest niche with a member that may be replaced.
             for niche_k in np.argsort(dists, kind="stable"):
                 cand = [
@@ -501,6 +474,17 @@ class Agent:
                     st.niche[worst] = int(niche_k)
                     break
         st.genomes = genomes
+
+    def _offspring(self, a: Genome, b: Genome, rates: MutationRates, cross: bool) -> Genome:
+        """A child of ``a`` and ``b`` (crossover when ``cross``, else a copy of ``a``), then
+        mutated. An unmutated child that equals a parent keeps that parent's fitness, so it
+        is not evaluated again; a mutated one is new."""
+        st, c = self.state, self.state.config
+        base = crossover(a, _fitness(a), b, _fitness(b), st.rng) if cross else a
+        child = mutate(
+            base, rates, c.weight_sigma, st.registry, st.rng, memory=c.memory, removal=c.pruning
+        )
+        return _keep_fitness_if_unchanged(child, a, b) if child is base else child
 
     def _after_stage2(self) -> Stats:
         """The controllers (III) and the generation's statistics."""
@@ -558,7 +542,7 @@ class Agent:
         stats: Stats = {
             "generation": st.generation,
             "fitness/best": float(fit.max()),
-            "fitness/mean": float(finite.mean()) if finite.size else -math.inf,
+            "fitness/mean": _finite_mean(fit),
             "fitness/median": float(np.median(finite)) if finite.size else -math.inf,
             "fitness/best_so_far": _fitness(st.champion) if st.champion else -math.inf,
             "diversity/mst": st.diversity,
