@@ -27,6 +27,7 @@ sorted ids and over the random draws.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from itertools import product
 from typing import Literal
@@ -479,25 +480,9 @@ def mutate_activations(genome: Genome, rate: float, rng: np.random.Generator) ->
     Raises:
         ValueError: ``rate`` outside [0, 1].
     """
-    _check_rate(rate)
-    first = genome.n_inputs + 1
-    picks = _pick(rng, len(genome.nodes) - first, rate)
-    if not picks:
-        return genome
-    ids = list(genome.nodes)[first:]
-    values: list[float] = rng.random(len(picks)).tolist()
-    nodes: dict[int, NodeGene] | None = None
-    for p, u in zip(picks, values, strict=True):
-        node = genome.nodes[ids[p]]
-        act = _activation(u)
-        if act is node.activation:
-            continue
-        if nodes is None:
-            nodes = dict(genome.nodes)
-        nodes[node.id] = NodeGene(node.id, node.kind, act, node.memory)
-    if nodes is None:
-        return genome
-    return Genome(genome.n_inputs, genome.n_outputs, nodes, genome.edges)
+    return _redraw_nodes(
+        genome, rate, rng, lambda n, u: NodeGene(n.id, n.kind, _activation(u), n.memory)
+    )
 
 
 def mutate_memory(genome: Genome, rate: float, rng: np.random.Generator) -> Genome:
@@ -516,6 +501,20 @@ def mutate_memory(genome: Genome, rate: float, rng: np.random.Generator) -> Geno
     Raises:
         ValueError: ``rate`` outside [0, 1].
     """
+    return _redraw_nodes(
+        genome, rate, rng, lambda n, u: NodeGene(n.id, n.kind, n.activation, _memory(u))
+    )
+
+
+def _redraw_nodes(
+    genome: Genome,
+    rate: float,
+    rng: np.random.Generator,
+    redraw: Callable[[NodeGene, float], NodeGene],
+) -> Genome:
+    """Node property mutation: each non-input node is hit with probability ``rate`` and
+    replaced by ``redraw(node, u)``, ``u`` uniform in [0, 1); ``genome`` itself when no
+    property changed."""
     _check_rate(rate)
     first = genome.n_inputs + 1
     picks = _pick(rng, len(genome.nodes) - first, rate)
@@ -526,12 +525,12 @@ def mutate_memory(genome: Genome, rate: float, rng: np.random.Generator) -> Geno
     nodes: dict[int, NodeGene] | None = None
     for p, u in zip(picks, values, strict=True):
         node = genome.nodes[ids[p]]
-        mem = _memory(u)
-        if mem == node.memory:
+        new = redraw(node, u)
+        if new == node:
             continue
         if nodes is None:
             nodes = dict(genome.nodes)
-        nodes[node.id] = NodeGene(node.id, node.kind, node.activation, mem)
+        nodes[node.id] = new
     if nodes is None:
         return genome
     return Genome(genome.n_inputs, genome.n_outputs, nodes, genome.edges)

@@ -98,31 +98,3 @@ def tournament_select(
     pool = np.take_along_axis(idx, order, axis=1).reshape(-1)[:pool_size]
     pool = pool[rng.permutation(pool_size)]
     return pool.reshape(n_offspring, 2).astype(np.int64)
-
-
-def selection_probability(
-    fitness: np.ndarray | Sequence[float],
-    n_t: int,
-    n_w: int,
-    n_offspring: int,
-    rng: np.random.Generator,
-    repeats: int = 200,
-) -> np.ndarray:
-    """Monte-Carlo estimate of each genome's chance to enter the mating pool at least once
-    (the quantity Eq. 8 approximates), for inspecting the selection pressure.
-
-    Args:
-        fitness: ``(m,)`` fitness values.
-        n_t, n_w, n_offspring: as in :func:`tournament_select`.
-        rng: generator for the simulation.
-        repeats: simulated selections.
-
-    Returns:
-        ``(m,)`` probabilities in [0, 1].
-    """
-    m = len(np.asarray(fitness))
-    hits = np.zeros(m)
-    for _ in range(repeats):
-        pairs = tournament_select(fitness, n_t, n_w, n_offspring, rng)
-        hits[np.unique(pairs)] += 1
-    return hits / repeats
