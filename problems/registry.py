@@ -54,6 +54,40 @@ def _env(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> Callable[.
     return make
 
 
+def _env_spec(
+    name: str,
+    env_id: str,
+    description: str,
+    config: Mapping[str, Any] | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> ProblemSpec:
+    return ProblemSpec(name, description, _env(env_id, env_kwargs), config or {}, env_id)
+
+
+# Where a paper benchmark's default differs from the paper's own settings, and why.
+_PAPER_OVERRIDES: dict[str, dict[str, Any]] = {
+    # Full evaluation: measured over seeds 0-2 (population 200, 50 generations), the
+    # champions of progressive runs average -103.0, -92.6, -103.0 on 100 unseen starts,
+    # those of full runs -94.6, -84.7, -87.2 (training fitness -65, the paper's -65.2):
+    # with rewards < 0, one lucky first episode decides too much.
+    "acrobot": {"progressive": False},
+}
+
+
+def _paper_specs() -> dict[str, ProblemSpec]:
+    """The paper's Gym benchmarks, with its population sizes and generation counts."""
+    from problems.gym_envs import PAPER_BENCHMARKS
+
+    specs = {}
+    for b in PAPER_BENCHMARKS.values():
+        config = {"population_size": b.population_size, "generations": b.generations}
+        config.update(_PAPER_OVERRIDES.get(b.name, {}))
+        kwargs = f" {b.env_kwargs}" if b.env_kwargs else ""
+        description = f"{b.env_id}{kwargs}: {b.description}"
+        specs[b.name] = _env_spec(b.name, b.env_id, description, config, b.env_kwargs)
+    return specs
+
+
 _SPECS: dict[str, ProblemSpec] = {
     "xor": ProblemSpec(
         "xor",
@@ -61,44 +95,24 @@ _SPECS: dict[str, ProblemSpec] = {
         _xor,
         {"population_size": 150, "generations": 100, "memory": False},
     ),
-    "acrobot": ProblemSpec(
-        "acrobot",
-        "Acrobot-v1, swing the tip above the bar (paper IV; -100 counts as solved)",
-        _env("Acrobot-v1"),
-        # Full evaluation: measured over seeds 0-2 (population 200, 50 generations), the
-        # champions of progressive runs average -103.0, -92.6, -103.0 on 100 unseen
-        # starts, those of full runs -94.6, -84.7, -87.2 (training fitness -65, the
-        # paper's -65.2): with rewards < 0, one lucky first episode decides too much.
-        {"population_size": 200, "generations": 50, "progressive": False},
-        env_id="Acrobot-v1",
-    ),
-    "mountain_car": ProblemSpec(
-        "mountain_car",
-        "MountainCarContinuous-v0, drive up the hill with little energy (paper IV)",
-        _env("MountainCarContinuous-v0"),
-        {"population_size": 50, "generations": 50},  # the paper's section IV-C
-        env_id="MountainCarContinuous-v0",
-    ),
-    "mountain_car_discrete": ProblemSpec(
+    **_paper_specs(),
+    "mountain_car_discrete": _env_spec(
         "mountain_car_discrete",
+        "MountainCar-v0",
         "MountainCar-v0, the discrete-action hill climb",
-        _env("MountainCar-v0"),
         {"population_size": 200, "generations": 50},
-        env_id="MountainCar-v0",
     ),
-    "cartpole": ProblemSpec(
+    "cartpole": _env_spec(
         "cartpole",
+        "CartPole-v1",
         "CartPole-v1, balance the pole for 500 steps",
-        _env("CartPole-v1"),
         {"population_size": 100, "generations": 30},
-        env_id="CartPole-v1",
     ),
-    "pendulum": ProblemSpec(
+    "pendulum": _env_spec(
         "pendulum",
+        "Pendulum-v1",
         "Pendulum-v1, swing up and hold",
-        _env("Pendulum-v1"),
         {"population_size": 200, "generations": 50},
-        env_id="Pendulum-v1",
     ),
     "uav": ProblemSpec(
         "uav",
@@ -110,23 +124,6 @@ _SPECS: dict[str, ProblemSpec] = {
         {"population_size": 100, "generations": 30, "memory": False},
     ),
 }
-
-
-def _box2d() -> None:
-    from problems.gym_envs import PAPER_BENCHMARKS
-
-    for b in PAPER_BENCHMARKS.values():
-        if b.name not in _SPECS:
-            _SPECS[b.name] = ProblemSpec(
-                b.name,
-                f"{b.env_id}{' ' + str(b.env_kwargs) if b.env_kwargs else ''}: {b.description}",
-                _env(b.env_id, b.env_kwargs),
-                {"population_size": b.population_size, "generations": b.generations},
-                env_id=b.env_id,
-            )
-
-
-_box2d()
 
 
 def register(spec: ProblemSpec) -> None:
@@ -156,7 +153,7 @@ def get(name: str) -> ProblemSpec:
     if spec is not None:
         return spec
     if _is_env_id(name):
-        return ProblemSpec(name, f"Gymnasium env {name}", _env(name), env_id=name)
+        return _env_spec(name, name, f"Gymnasium env {name}")
     raise ValueError(
         f"unknown problem {name!r}; known problems: {', '.join(names())}, "
         "or any registered Gymnasium env id (run 'torchagent problems' to list them)"
