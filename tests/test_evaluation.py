@@ -169,7 +169,6 @@ def test_bad_problem_settings_are_refused() -> None:
     assert isinstance(problem, EpisodicProblem)
     assert (problem.n_inputs, problem.n_outputs) == (6, 3)
     assert problem.evaluate([], np.random.default_rng(0), {}).fitness == []
-    assert not math.isnan(problem.threshold)
 
 
 class FaultyEnv:

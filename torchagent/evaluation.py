@@ -174,9 +174,10 @@ def rollout(
     t = 0
     with torch.no_grad():
         while True:
-            bad = alive & ~np.isfinite(obs).all(axis=1)
-            if bad.any():
-                _fail(bad, failed, alive, returns, seeds, name, t, "observation")
+            if not np.isfinite(obs).all():  # rare: the row-wise check only then
+                bad = alive & ~np.isfinite(obs).all(axis=1)
+                if bad.any():
+                    _fail(bad, failed, alive, returns, seeds, name, t, "observation")
                 obs = np.where(np.isfinite(obs), obs, 0.0)  # keep NaN out of the net
             if not alive.any() or (max_steps is not None and t >= max_steps):
                 break
@@ -185,9 +186,11 @@ def rollout(
             obs = np.asarray(obs, dtype=np.float64)
             reward = np.asarray(reward, dtype=np.float64)
             steps += alive  # the step that gave a bad reward was taken: it counts
-            bad = alive & ~np.isfinite(reward)
-            if bad.any():
-                _fail(bad, failed, alive, returns, seeds, name, t, "reward")
+            if not np.isfinite(reward).all():
+                bad = alive & ~np.isfinite(reward)
+                if bad.any():
+                    _fail(bad, failed, alive, returns, seeds, name, t, "reward")
+                reward = np.where(np.isfinite(reward), reward, 0.0)
             returns += np.where(alive, reward, 0.0)
             alive &= ~(np.asarray(terminated) | np.asarray(truncated))
             t += 1
