@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from _genomes import evolved_genomes
 
 from torchagent.export import (
     GENOME_EXTRA_FILE,
@@ -25,10 +26,8 @@ from torchagent.export import (
     export_torchscript,
 )
 from torchagent.genome import Genome
-from torchagent.innovation import InnovationRegistry
 from torchagent.nn import compile_genome
 from torchagent.nn.module import Strategy
-from torchagent.operators import MutationRates, initial_genome, mutate, remove_nodes
 from torchagent.reference import ReferenceNetwork, random_genome
 
 pytestmark = [
@@ -92,19 +91,6 @@ CHILD = BLOCK_TORCHAGENT + textwrap.dedent(
 )
 
 
-def evolved_genomes(rng: np.random.Generator, count: int) -> list[Genome]:
-    """Genomes grown and pruned (removed nodes) by the mutation operators."""
-    registry = InnovationRegistry(3, 2)
-    rates = MutationRates(weight=0.5, add_edge=0.03, add_node=0.08, activation=0.3, memory=0.3)
-    out = []
-    for _ in range(count):
-        g = initial_genome(3, 2, registry, rng)
-        for _ in range(6):
-            g = remove_nodes(mutate(g, rates, 0.5, registry, rng), 0.15, registry, rng)
-        out.append(g.validate())
-    return out
-
-
 def reference_outputs(genome: Genome, obs: np.ndarray) -> np.ndarray:
     nets = [ReferenceNetwork(genome) for _ in range(obs.shape[1])]
     return np.array(
@@ -140,7 +126,7 @@ def test_reloaded_file_matches_reference_without_torchagent(tmp_path: Path) -> N
             rng, int(rng.integers(1, 6)), int(rng.integers(1, 4)), int(rng.integers(0, 14))
         )
         for _ in range(16)
-    ] + evolved_genomes(rng, 6)
+    ] + evolved_genomes(rng, 6)[0]
     cases: dict = {}
     expected: dict = {}
     for k, genome in enumerate(genomes):
@@ -345,7 +331,7 @@ def step_cases(
             rng, int(rng.integers(1, 6)), int(rng.integers(1, 4)), int(rng.integers(0, 14))
         )
         for _ in range(count - 2)
-    ] + evolved_genomes(rng, 2)
+    ] + evolved_genomes(rng, 2)[0]
     cases: dict = {}
     expected: dict = {}
     for k, genome in enumerate(genomes):

@@ -9,13 +9,12 @@ import math
 import numpy as np
 import pytest
 import torch
+from _genomes import evolved_genomes
 
 from torchagent import graph
 from torchagent.genome import Activation, EdgeGene, Genome, NodeGene
-from torchagent.innovation import InnovationRegistry
 from torchagent.nn import GenomeModule, compile_genome
 from torchagent.nn import activations as nn_act
-from torchagent.operators import MutationRates, initial_genome, mutate, remove_nodes
 from torchagent.reference import ReferenceNetwork, activate, evaluate_sequence, random_genome
 
 # torch >= 2.10 deprecates TorchScript, which the spec still requires the module to pass.
@@ -27,33 +26,6 @@ DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
 
 
 # ------------------------------------------------------------------------ helpers
-def evolved_genomes(rng: np.random.Generator, count: int) -> tuple[list[Genome], int]:
-    """Genomes grown and pruned by the real mutation operators, and how many hidden nodes
-    were removed on the way (removed nodes leave id gaps and rewired edges)."""
-    n_in, n_out = 3, 2
-    registry = InnovationRegistry(n_in, n_out)
-    rates = MutationRates(
-        weight=0.5,
-        add_edge=0.03,
-        add_node=0.08,
-        remove_edge=0.02,
-        remove_node=0.0,
-        activation=0.3,
-        memory=0.3,
-    )
-    genomes: list[Genome] = []
-    removed = 0
-    for _ in range(count):
-        g = initial_genome(n_in, n_out, registry, rng)
-        for _ in range(6):
-            g = mutate(g, rates, 0.5, registry, rng)
-            before = g.num_hidden
-            g = remove_nodes(g, 0.15, registry, rng)
-            removed += before - g.num_hidden
-        genomes.append(g.validate())
-    return genomes, removed
-
-
 @functools.cache
 def genome_pool(seed: int) -> list[Genome]:
     """Random genomes (skip connections, memory nodes, id gaps, edgeless outputs) and

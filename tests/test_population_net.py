@@ -12,14 +12,13 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+from _genomes import evolved_genomes
 
 from torchagent import graph
 from torchagent.genome import Activation, EdgeGene, Genome, NodeGene
-from torchagent.innovation import InnovationRegistry
 from torchagent.nn import compile_genome
 from torchagent.nn import population as population_module
 from torchagent.nn.population import Backend, PopulationNet, numba_available
-from torchagent.operators import MutationRates, initial_genome, mutate, remove_nodes
 from torchagent.reference import ReferenceNetwork, random_genome
 
 N_IN, N_OUT = 3, 2
@@ -38,32 +37,6 @@ needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA is n
 
 
 # ------------------------------------------------------------------------ helpers
-def evolved_genomes(rng: np.random.Generator, count: int) -> tuple[list[Genome], int]:
-    """Genomes grown and pruned by the real operators, and how many hidden nodes were
-    removed on the way (removals leave id gaps and rewired edges)."""
-    registry = InnovationRegistry(N_IN, N_OUT)
-    rates = MutationRates(
-        weight=0.5,
-        add_edge=0.03,
-        add_node=0.08,
-        remove_edge=0.02,
-        remove_node=0.0,
-        activation=0.3,
-        memory=0.3,
-    )
-    genomes: list[Genome] = []
-    removed = 0
-    for _ in range(count):
-        g = initial_genome(N_IN, N_OUT, registry, rng)
-        for _ in range(6):
-            g = mutate(g, rates, 0.5, registry, rng)
-            before = g.num_hidden
-            g = remove_nodes(g, 0.15, registry, rng)
-            removed += before - g.num_hidden
-        genomes.append(g.validate())
-    return genomes, removed
-
-
 def edgeless_genome() -> Genome:
     """No edges at all: every output is the constant phi(0)."""
     nodes = [NodeGene(i, "input") for i in range(N_IN)]
