@@ -13,8 +13,14 @@ the 12 training angles) and the script prints:
   and to the same figures of two reference policies (the best direction change at every
   range, and the range-adaptive oracle that also tries a speed change).
 
-UAV.md's targets ("Done when"): an improvement of at least 25 % within 15 generations and a
-champion within 2 % of 5.144 m within 30, on every seed.
+The issue's targets ("Done when"), measured over the seeds: an improvement of at least 25 %
+within 15 generations and a champion within 2 % of 5.144 m within 30. The script prints the
+mean improvement and the count of seeds that reach 25 %, and for each seed the ceiling
+``1 - 5.144 / R*_0``: no policy improves on the optimum, so a seed whose best initial
+genome is already below 5.144 / 0.75 = 6.86 m cannot reach 25 % (UAV.md expects the best
+of 100 random networks between 6 and 8 m); ``share`` is the part of the possible
+improvement ``(R*_0 - R*_15) / (R*_0 - 5.144)`` that was made, and ``gen 25%`` the first
+generation that reached 25 %.
 
 It also draws the paper's Fig. 6b, R* and lead time over the test angles for that champion
 beside the best random initial genome, to ``--png`` (matplotlib, Agg backend).
@@ -147,26 +153,33 @@ def main() -> None:
     )
     print(
         f"{'seed':>4} {'R* gen 0':>9} {f'R* gen {middle}':>10} {f'impr {middle}':>8} "
-        f"{f'R* gen {generations}':>10} {'within 2%':>9} {'time s':>7}"
+        f"{'ceiling':>8} {'share':>6} {f'R* gen {generations}':>10} {'within 2%':>9} "
+        f"{'gen 25%':>7} {'time s':>7}"
     )
     results = []
+    improvements = []
     for seed in range(n_seeds):
         res = run_seed(seed, args.population, generations, args.memory)
         results.append(res)
         w = res.worst_case
         improvement = 100.0 * (w[0] - w[middle]) / w[0]
+        improvements.append(improvement)
+        ceiling = 100.0 * (w[0] - OPTIMUM) / w[0]
+        share = 100.0 * (w[0] - w[middle]) / (w[0] - OPTIMUM) if w[0] > OPTIMUM else 100.0
         within = w[-1] <= OPTIMUM * 1.02
+        first = next((g for g, x in enumerate(w) if x <= 0.75 * w[0]), None)
         print(
             f"{seed:>4} {w[0]:>9.3f} {w[middle]:>10.3f} {improvement:>7.1f}% "
-            f"{w[-1]:>10.3f} {'yes' if within else 'no':>9} {res.seconds:>7.1f}",
+            f"{ceiling:>7.1f}% {share:>5.0f}% {w[-1]:>10.3f} {'yes' if within else 'no':>9} "
+            f"{'-' if first is None else first:>7} {res.seconds:>7.1f}",
             flush=True,
         )
-    hits_15 = sum(
-        100.0 * (r.worst_case[0] - r.worst_case[middle]) / r.worst_case[0] >= 25.0 for r in results
-    )
+    hits_15 = sum(i >= 25.0 for i in improvements)
+    reachable = sum(100.0 * (r.worst_case[0] - OPTIMUM) / r.worst_case[0] >= 25.0 for r in results)
     hits_30 = sum(r.worst_case[-1] <= OPTIMUM * 1.02 for r in results)
     print(
-        f"targets: >= 25 % improvement by generation {middle} on {hits_15}/{n_seeds} seeds; "
+        f"targets: mean improvement by generation {middle} {np.mean(improvements):.1f} % "
+        f"(>= 25 % on {hits_15}/{n_seeds} seeds; {reachable} could reach it); "
         f"within 2 % of {OPTIMUM} m by generation {generations} on {hits_30}/{n_seeds}"
     )
 
