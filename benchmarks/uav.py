@@ -80,55 +80,6 @@ def run_seed(seed: int, population: int, generations: int, memory: bool) -> Seed
     return SeedResult(seed, initial, worst, agent.state.champion, time.perf_counter() - t0)
 
 
-def test_figures(r_star: np.ndarray) -> tuple[float, float, float]:
-    """Max R*, mean R* and the largest lead time over the test angles."""
-    lead = uav.lead_time(r_star, uav.TEST_ANGLES)
-    return float(r_star.max()), float(r_star.mean()), float(lead.max())
-
-
-def plot_fig6b(
-    champion: np.ndarray, initial: np.ndarray, reference: np.ndarray, path: Path
-) -> None:
-    """R* and lead time over the test angles, champion beside the best initial genome;
-    R_pen values are drawn at the top edge as crosses."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    angles = uav.TEST_ANGLES
-    curves = (
-        (champion, "AGENT champion", "-"),
-        (initial, "best initial genome", "-"),
-        (reference, "best direction change (reference)", "--"),
-    )
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    for ax, lead in zip(axes, (False, True), strict=True):
-
-        def y(r: np.ndarray, lead: bool = lead) -> np.ndarray:
-            return np.asarray(uav.lead_time(r, angles) if lead else r, dtype=np.float64)
-
-        finite = [y(r)[r < uav.UAV.r_penalty] for r, _, _ in curves]
-        cap = 1.1 * max((float(v.max()) for v in finite if v.size), default=1.0)
-        for r, label, style in curves:
-            pen = r >= uav.UAV.r_penalty
-            shown = np.where(pen, np.nan, y(r))
-            (line,) = ax.plot(angles, shown, style, label=label, lw=1.6 if style == "-" else 1.0)
-            if pen.any():
-                ax.plot(angles[pen], np.full(pen.sum(), cap), "x", color=line.get_color(), ms=4)
-        ax.set_xlabel("encounter angle theta (deg)")
-        ax.set_ylabel("lead time R*/V_c (s)" if lead else "required detection range R* (m)")
-        ax.set_xlim(angles[0] - 2, angles[-1] + 2)
-        ax.set_ylim(0.0, cap * 1.04)
-        ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper left", fontsize=8)
-    fig.suptitle("UAV-UAV collision avoidance on 144 unseen angles (x: R* = R_pen, failed)")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="2 seeds x 6 generations")
@@ -185,28 +136,10 @@ def main() -> None:
 
     best = min(results, key=lambda r: (r.worst_case[-1], r.seed))
     problem = uav.UAVProblem()
-    champ_test = problem.ranges([best.champion], uav.TEST_ANGLES)[0]
-    init_test = problem.ranges([best.initial], uav.TEST_ANGLES)[0]
-
-    def dc(x: np.ndarray) -> np.ndarray:
-        return uav.oracle_policy(x, direction_change_only=True)
-
-    dc_test = uav.required_detection_range(dc, uav.TEST_ANGLES)
-    oracle_test = uav.required_detection_range(uav.oracle_policy, uav.TEST_ANGLES)
-    print(f"\ntest angles (144 unseen), champion of seed {best.seed}:")
-    print(f"{'policy':<34} {'train max':>9} {'test max':>9} {'test mean':>9} {'max lead s':>10}")
-    train_dc = float(uav.required_detection_range(dc, uav.TRAINING_ANGLES).max())
-    train_or = float(uav.required_detection_range(uav.oracle_policy, uav.TRAINING_ANGLES).max())
-    for name, train, r in (
-        ("AGENT champion", best.worst_case[-1], champ_test),
-        ("best initial genome", best.worst_case[0], init_test),
-        ("reference: best direction change", train_dc, dc_test),
-        ("reference: range-adaptive oracle", train_or, oracle_test),
-    ):
-        mx, mean, lead = test_figures(r)
-        print(f"{name:<34} {train:>9.3f} {mx:>9.3f} {mean:>9.3f} {lead:>10.3f}")
+    print(f"\ntest angles, champion of seed {best.seed}:")
+    for line in problem.report(best.champion, best.initial, args.png):
+        print(line)
     print(f"champion: {len(best.champion.nodes)} nodes, {len(best.champion.edges)} edges")
-    plot_fig6b(champ_test, init_test, dc_test, args.png)
     print(f"Fig. 6b written to {args.png}")
 
 

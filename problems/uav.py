@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
@@ -860,6 +861,121 @@ class UAVProblem:
         r_star, calls = _search(policy, self.angles, len(genomes), self.constants)
         n = len(genomes) * self.angles.size
         return Evaluation(self.fitness(r_star).tolist(), episodes=n, env_steps=n * calls)
+
+    def report(
+        self, champion: Genome, initial: Genome | None = None, png: Path | None = None
+    ) -> list[str]:
+        """The paper's test of a trained planner (what ``torchagent eval`` prints): R* on
+        the 144 unseen :data:`TEST_ANGLES` for ``champion``, the best ``initial`` genome
+        when given, and two references (the best direction change at every range and the
+        range-adaptive :func:`oracle_policy`), each beside its worst case on the training
+        angles; with ``png``, Fig. 6b (:func:`plot_test_angles`) drawn there.
+
+        Returns:
+            The table's lines.
+        """
+        genomes = [("AGENT champion", champion)]
+        if initial is not None:
+            genomes.append(("best initial genome", initial))
+        rows = [
+            (name, self.ranges([g])[0], self.ranges([g], TEST_ANGLES)[0], "-")
+            for name, g in genomes
+        ]
+        c = self.constants
+        references: list[tuple[str, Policy]] = [
+            (
+                "reference: best direction change",
+                lambda x: oracle_policy(x, direction_change_only=True, constants=c),
+            ),
+            ("reference: range-adaptive oracle", lambda x: oracle_policy(x, constants=c)),
+        ]
+        for name, policy in references:
+            train = required_detection_range(policy, self.angles, c)
+            rows.append((name, train, required_detection_range(policy, TEST_ANGLES, c), "--"))
+        lines = [
+            f"R* (m) over the {TEST_ANGLES.size} unseen test angles, beside the training "
+            f"worst case ({self.angles.size} angles)",
+            f"{'policy':<34} {'train max':>9} {'test max':>9} {'test mean':>9} {'max lead s':>10}",
+        ]
+        for name, train, test, _ in rows:
+            fig = detection_figures(test, TEST_ANGLES, c)
+            lines.append(
+                f"{name:<34} {train.max():>9.3f} {fig.max:>9.3f} {fig.mean:>9.3f} "
+                f"{fig.max_lead:>10.3f}"
+            )
+        if png is not None:
+            plot_test_angles([(test, name, style) for name, _, test, style in rows], png, c)
+        return lines
+
+
+@dataclass(frozen=True)
+class DetectionFigures:
+    """What UAV.md reports over a set of angles: the largest and the mean R* (m) and the
+    largest lead time R* / V_c (s; the paper: under 1.7 s)."""
+
+    max: float
+    mean: float
+    max_lead: float
+
+
+def detection_figures(
+    r_star: Any, angles_deg: Any = TEST_ANGLES, constants: UAVConstants = UAV
+) -> DetectionFigures:
+    """Max R*, mean R* and the largest lead time of ``r_star`` measured at ``angles_deg``."""
+    r = np.asarray(r_star, dtype=np.float64)
+    lead = lead_time(r, angles_deg, constants)
+    return DetectionFigures(float(r.max()), float(r.mean()), float(np.max(lead)))
+
+
+def plot_test_angles(
+    curves: Sequence[tuple[np.ndarray, str, str]],
+    path: Path,
+    constants: UAVConstants = UAV,
+    angles_deg: Any = TEST_ANGLES,
+) -> Path:
+    """The paper's Fig. 6b: R* (left) and lead time R* / V_c (right) over ``angles_deg``
+    for each curve ``(r_star, label, line style)``; an R_pen value (failed) is drawn as a
+    cross at the top edge. Written as a PNG to ``path`` (atomically; matplotlib, Agg)."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from torchagent.genome import atomic_write
+
+    angles = _angles(angles_deg)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    try:
+        for ax, lead in zip(axes, (False, True), strict=True):
+
+            def y(r: np.ndarray, lead: bool = lead) -> np.ndarray:
+                return np.asarray(lead_time(r, angles, constants) if lead else r, np.float64)
+
+            finite = [y(r)[r < constants.r_penalty] for r, _, _ in curves]
+            cap = 1.1 * max((float(v.max()) for v in finite if v.size), default=1.0)
+            for r, label, style in curves:
+                pen = r >= constants.r_penalty
+                shown = np.where(pen, np.nan, y(r))
+                (line,) = ax.plot(angles, shown, style, label=label, lw=1.6 if style == "-" else 1)
+                if pen.any():
+                    ax.plot(angles[pen], np.full(pen.sum(), cap), "x", color=line.get_color())
+            ax.set_xlabel("encounter angle theta (deg)")
+            ax.set_ylabel("lead time R*/V_c (s)" if lead else "required detection range R* (m)")
+            ax.set_xlim(angles[0] - 2, angles[-1] + 2)
+            ax.set_ylim(0.0, cap * 1.04)
+            ax.grid(alpha=0.3)
+        axes[0].legend(loc="upper left", fontsize=8)
+        fig.suptitle(
+            f"UAV-UAV collision avoidance on {angles.size} unseen angles (x: R* = R_pen, failed)"
+        )
+        fig.tight_layout()
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=120)
+    finally:
+        plt.close(fig)
+    return atomic_write(Path(path), lambda fh: fh.write(buf.getvalue()))
 
 
 def make_problem(

@@ -192,6 +192,36 @@ def test_eval_plays_the_champion_on_fresh_seeds(tmp_path: Path) -> None:
     assert gif.read_bytes()[:6] in (b"GIF87a", b"GIF89a")
 
 
+def test_eval_of_a_uav_run_tests_the_unseen_angles(tmp_path: Path) -> None:
+    from problems.uav import UAVProblem
+    from torchagent.config import AgentConfig
+    from torchagent.evolution import Agent
+
+    run_dir = tmp_path / "uav"
+    args = ("--generations", "2", "--pop-size", "12", "--seed", "3", "--quiet")
+    assert cli("run", "uav", *args, "--run-dir", run_dir).returncode == 0
+    out = cli("eval", run_dir)
+    assert out.returncode == 0, out.stderr
+    rows = {
+        line[:34].strip(): [float(v) for v in line[34:].split()]
+        for line in out.stdout.splitlines()
+        if line.startswith(("AGENT", "best initial"))
+    }
+    # The remade initial population is the run's: the same config (through config.toml)
+    # and seed give the same best genome as an in-process run.
+    agent = Agent(
+        UAVProblem(), AgentConfig(population_size=12, generations=2, memory=False), seed=3
+    )
+    agent.tell(agent.evaluate(agent.ask()))
+    assert agent.state.champion is not None and agent.state.champion.fitness is not None
+    assert abs(rows["best initial genome"][0] + agent.state.champion.fitness) < 1e-3
+    assert rows["AGENT champion"][0] <= rows["best initial genome"][0]  # elitism
+    assert (run_dir / "test_angles.png").read_bytes()[:4] == b"\x89PNG"
+    png = tmp_path / "elsewhere" / "fig.png"
+    assert cli("eval", run_dir, "--png", png).returncode == 0
+    assert png.read_bytes()[:4] == b"\x89PNG"
+
+
 def test_fresh_seeds_never_repeat_training_seeds() -> None:
     from torchagent.cli import fresh_seeds
 

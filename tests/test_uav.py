@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -262,6 +263,50 @@ def test_registry_entry_and_a_short_run() -> None:
     result = agent.run()
     assert result.champion.fitness is not None
     assert -UAV.r_penalty <= result.champion.fitness <= -5.144 + TOL
+
+
+# ------------------------------------------------------------ the test-angle report
+def report_rows(lines: list[str]) -> dict[str, list[float]]:
+    """The report's table: policy name -> train max, test max, test mean, max lead."""
+    return {line[:34].strip(): [float(v) for v in line[34:].split()] for line in lines[2:]}
+
+
+def test_report_on_the_unseen_angles(tmp_path: Path) -> None:
+    genomes = random_genomes(40, seed=5, memory=False)
+    worst = UAVProblem().ranges(genomes).max(axis=1)
+    champion, initial = (genomes[int(i)] for i in np.argsort(worst)[:2])
+    assert worst.min() < UAV.r_penalty  # a genome that succeeds at every angle
+    png = tmp_path / "fig6b.png"
+    rows = report_rows(UAVProblem().report(champion, initial, png))
+    assert list(rows) == [
+        "AGENT champion",
+        "best initial genome",
+        "reference: best direction change",
+        "reference: range-adaptive oracle",
+    ]
+    v_c = 16.0 * np.sin(np.radians(uav.TEST_ANGLES) / 2.0)
+    for name, genome in (("AGENT champion", champion), ("best initial genome", initial)):
+        test = uav.required_detection_ranges(reference_policy([genome]), uav.TEST_ANGLES, 1)[0]
+        train = uav.required_detection_ranges(reference_policy([genome]), uav.TRAINING_ANGLES, 1)
+        np.testing.assert_allclose(
+            rows[name], [train.max(), test.max(), test.mean(), (test / v_c).max()], atol=1e-3
+        )
+    # UAV.md's figures for the references: 5.144 m worst case, test means ~3.90 and ~3.39 m.
+    dc, oracle = rows["reference: best direction change"], rows["reference: range-adaptive oracle"]
+    assert abs(dc[0] - 5.144) <= TOL and abs(dc[2] - 3.90) < 0.02
+    assert abs(oracle[0] - 5.144) <= TOL and abs(oracle[2] - 3.39) < 0.02
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_report_plot_replaces_only_on_success(tmp_path: Path) -> None:
+    png = tmp_path / "fig6b.png"
+    png.write_bytes(b"old")
+    genome = random_genomes(1, seed=2, memory=False)[0]
+    with pytest.raises(ValueError):  # one curve of the wrong length: nothing is replaced
+        uav.plot_test_angles([(np.ones(3), "bad", "-")], png)
+    assert png.read_bytes() == b"old" and list(tmp_path.iterdir()) == [png]
+    UAVProblem().report(genome, png=png)
+    assert png.read_bytes()[:4] == b"\x89PNG"
 
 
 # ------------------------------------------------------------------- bad inputs

@@ -10,6 +10,7 @@ A run directory explains itself::
     RUN_DIR/champion.pt            the champion as TorchScript (torch.jit.load, no torchagent)
     RUN_DIR/tensorboard/           TensorBoard event files (tensorboard --logdir RUN_DIR)
     RUN_DIR/history.csv            one row of statistics per generation
+    RUN_DIR/test_angles.png        written by ``eval`` for problems with a test plot (uav)
 
 Every bad input (an unknown problem, an unknown ``--set`` key, a value of the wrong type,
 a missing run directory, a corrupt checkpoint) ends with a one-line error on stderr and
@@ -264,8 +265,8 @@ def cmd_run(args: argparse.Namespace) -> None:
     _evolve(agent, root, config.generations, args.quiet)
 
 
-def _read_run(root: Path) -> tuple[Any, AgentConfig]:
-    """(problem spec, config) of the run directory ``root``, from its config.toml."""
+def _read_run(root: Path) -> tuple[Any, AgentConfig, int]:
+    """(problem spec, config, seed) of the run directory ``root``, from its config.toml."""
     if not root.is_dir():
         raise CLIError(f"no run directory at {root}")
     try:
@@ -275,12 +276,15 @@ def _read_run(root: Path) -> tuple[Any, AgentConfig]:
     name = settings.get("run", {}).get("problem")
     if not isinstance(name, str):
         raise CLIError(f"{root}/config.toml has no [run] problem")
-    return _load_spec(name), resolve_config({}, None, settings.get("config", {}))
+    seed = settings["run"].get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise CLIError(f"{root}/config.toml: [run] seed must be an integer, got {seed!r}")
+    return _load_spec(name), resolve_config({}, None, settings.get("config", {})), seed
 
 
 def cmd_resume(args: argparse.Namespace) -> None:
     root: Path = args.run_dir
-    spec, config = _read_run(root)
+    spec, config, _ = _read_run(root)
     problem = _make_problem(spec, config)
     try:
         agent = Agent.resume(root / "checkpoints" / "latest.pt", problem)
@@ -290,18 +294,19 @@ def cmd_resume(args: argparse.Namespace) -> None:
     _evolve(agent, root, target, args.quiet)
 
 
-def _load_run(root: Path) -> tuple[Any, AgentConfig, Any]:
-    """(problem spec, config, EvolutionState) of the run in ``root``, with a champion."""
+def _load_run(root: Path) -> tuple[Any, AgentConfig, int, Any]:
+    """(problem spec, config, seed, EvolutionState) of the run in ``root``, with a
+    champion."""
     from torchagent.checkpoint import load_checkpoint
 
-    spec, config = _read_run(root)
+    spec, config, seed = _read_run(root)
     try:
         state = load_checkpoint(root / "checkpoints" / "latest.pt")
     except (FileNotFoundError, ValueError) as err:
         raise CLIError(str(err)) from None
     if state.champion is None:
         raise CLIError(f"{root}: the run has no champion yet")
-    return spec, config, state
+    return spec, config, seed, state
 
 
 def fresh_seeds(train: Sequence[int], n: int, seed: int) -> list[int]:
@@ -319,17 +324,32 @@ def fresh_seeds(train: Sequence[int], n: int, seed: int) -> list[int]:
     return out
 
 
+def _best_initial(problem: Any, config: AgentConfig, seed: int) -> Any:
+    """The best genome of the run's initial population, remade from its config and seed
+    (the run draws it first from its one generator, so it is the same population)."""
+    agent = Agent(problem, config, seed=seed)
+    agent.tell(agent.evaluate(agent.ask()))
+    return agent.state.champion
+
+
 def cmd_eval(args: argparse.Namespace) -> None:
     import numpy as np
 
     from torchagent.evaluation import EpisodicProblem
 
-    spec, config, state = _load_run(args.run_dir)
+    spec, config, seed, state = _load_run(args.run_dir)
     problem = _make_problem(spec, config)
     champion = state.champion
     if not isinstance(problem, EpisodicProblem):
         ev = problem.evaluate([champion], np.random.default_rng(0), {})
         print(f"{spec.name}: champion fitness {ev.fitness[0]:.6g} (a deterministic task)")
+        report = getattr(problem, "report", None)
+        if callable(report):  # a problem with its own test (the UAV's unseen angles)
+            png: Path = args.png or args.run_dir / "test_angles.png"
+            initial = _best_initial(problem, config, seed)
+            for line in report(champion, initial, png):
+                print(line)
+            print(f"wrote {png}")
         return
     if args.episodes < 1:
         raise CLIError(f"--episodes must be >= 1, got {args.episodes}")
@@ -383,7 +403,7 @@ EXPORTS = {"torchscript": ".pt", "export": ".pt2", "onnx": ".onnx"}
 def cmd_export(args: argparse.Namespace) -> None:
     from torchagent import export
 
-    _, _, state = _load_run(args.run_dir)
+    _, _, _, state = _load_run(args.run_dir)
     out: Path = args.output or args.run_dir / f"champion{EXPORTS[args.format]}"
     if args.format == "export" and out == args.run_dir / "champion.pt":
         raise CLIError("champion.pt is the run's TorchScript file; choose another --output")
@@ -405,7 +425,7 @@ def cmd_show(args: argparse.Namespace) -> None:
     from torchagent.inspection import describe
     from torchagent.logging import draw_genome
 
-    _, _, state = _load_run(args.run_dir)
+    _, _, _, state = _load_run(args.run_dir)
     print(describe(state.champion))
     png: Path = args.png or args.run_dir / "champion.png"
     try:
@@ -462,6 +482,12 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--episodes", type=int, default=100, help="fresh episodes (default 100)")
     ev.add_argument("--seed", type=int, default=1, help="seed of the fresh episode seeds")
     ev.add_argument("--render", type=Path, metavar="GIF", help="write one episode as a GIF")
+    ev.add_argument(
+        "--png",
+        type=Path,
+        help="test plot to write, for problems with one (uav: Fig. 6b; default "
+        "RUN_DIR/test_angles.png)",
+    )
     ev.set_defaults(func=cmd_eval)
 
     exp = sub.add_parser("export", help="the champion as TorchScript, torch.export or ONNX")
