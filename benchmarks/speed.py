@@ -11,7 +11,13 @@ Prints, in one run on this machine:
    the neat-python way (one genome at a time, the pure-Python network of
    ``torchagent.reference``, Gymnasium's own env), with the ratio. Both start from the same
    checkpointed state; the batched side runs in float64 here so that both compute the
-   same fitnesses and so do the same work (asserted), and the float32 default is timed too.
+   same fitnesses and so do the same work (asserted), and the float32 default is timed too;
+4. rollout compaction: one generation (population 200, 5 scenarios, full and progressive)
+   on CartPole-v1, Acrobot-v1 and MountainCar-v0 from the same state, with the rollout
+   dropping genomes whose episodes have all ended (the default) and without; the
+   fitnesses are asserted identical, the generation's seconds and the ratio printed. The
+   genomes come from a short run (generation 5), so that episode lengths differ as they do
+   in a run.
 
 Usage: python benchmarks/speed.py [--quick]
 """
@@ -145,13 +151,52 @@ def generation_times(quick: bool) -> None:
         print(f"   ratio: {slow / fast64:.0f}x (float64), {slow / fast32:.0f}x (float32)")
 
 
+def compaction_times(quick: bool) -> None:
+    pop = 60 if quick else 200
+    warm_up_numba(torch.float32, 1, 1)
+    warm_up_numba(torch.float32, 5, 1)
+    print(f"4. rollout compaction: one generation, population {pop}, 5 scenarios")
+    print(f"   {'task':<16} {'evaluation':<12} {'compact s':>9} {'plain s':>8} {'ratio':>6}")
+    for env_id in ("CartPole-v1", "Acrobot-v1", "MountainCar-v0"):
+        for progressive in (False, True):
+            config = AgentConfig(population_size=pop, generations=50)
+            agent = Agent(make_problem(env_id, progressive=progressive), config, seed=0)
+            for _ in range(2 if quick else 5):
+                agent.step()
+            start = copy.deepcopy(agent.state)
+            times, fitnesses = [], []
+            for compact in (True, False):
+                run = Agent.from_state(
+                    copy.deepcopy(start),
+                    make_problem(env_id, progressive=progressive, compact=compact),
+                )
+                t0 = time.perf_counter()
+                run.step()
+                times.append(time.perf_counter() - t0)
+                fitnesses.append([g.fitness for g in run.state.genomes])
+            assert fitnesses[0] == fitnesses[1], "compaction changed a fitness"
+            mode = "progressive" if progressive else "full"
+            print(
+                f"   {env_id:<16} {mode:<12} {times[0]:>9.3f} {times[1]:>8.3f} "
+                f"{times[1] / times[0]:>5.2f}x",
+                flush=True,
+            )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="smaller, shorter measurements")
-    parser.add_argument("--only", choices=["net", "envs", "generation"], help="one part only")
+    parser.add_argument(
+        "--only", choices=["net", "envs", "generation", "compaction"], help="one part only"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
-    parts = {"net": population_net_rates, "envs": env_rates, "generation": generation_times}
+    parts = {
+        "net": population_net_rates,
+        "envs": env_rates,
+        "generation": generation_times,
+        "compaction": compaction_times,
+    }
     for name, part in parts.items():
         if args.only in (None, name):
             part(args.quick)

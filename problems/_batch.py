@@ -1,5 +1,6 @@
 """Checks shared by the batched environments (classic control and gymnasium.vector):
-which copies a masked reset touches, and the one-seed-per-copy rule."""
+which copies a masked reset touches, the one-seed-per-copy rule, and which copies a
+``keep`` retains."""
 
 from __future__ import annotations
 
@@ -57,3 +58,26 @@ def check_seeds(
             raise ValueError(f"each seed must be a non-negative int, got {s!r}")
         out.append(int(s))
     return out
+
+
+def keep_rows(rows: Any, num_envs: int) -> npt.NDArray[np.intp]:
+    """The copies a ``keep(rows)`` retains, checked: a non-empty, strictly increasing 1-D
+    sequence of copy indices.
+
+    Raises:
+        ValueError: anything else, naming what is wrong.
+    """
+    if hasattr(rows, "detach"):
+        rows = rows.detach().cpu().numpy()
+    r = np.asarray(rows)
+    if r.ndim != 1 or r.size == 0 or r.dtype.kind not in "iu":
+        raise ValueError(
+            f"keep needs a non-empty 1-D array of copy indices, got shape {r.shape} of {r.dtype}"
+        )
+    r = r.astype(np.intp)
+    if r[0] < 0 or r[-1] >= num_envs or np.any(np.diff(r) <= 0):
+        raise ValueError(
+            f"keep needs strictly increasing copy indices in 0..{num_envs - 1}, "
+            f"got {r[:10].tolist()}{' ...' if r.size > 10 else ''}"
+        )
+    return r

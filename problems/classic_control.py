@@ -78,7 +78,7 @@ from gymnasium.envs.classic_control.mountain_car import MountainCarEnv
 from gymnasium.envs.classic_control.pendulum import PendulumEnv
 from gymnasium.utils import seeding
 
-from problems._batch import check_seeds, mask_rows
+from problems._batch import check_seeds, keep_rows, mask_rows
 
 __all__ = [
     "KNOWN_ENV_IDS",
@@ -735,6 +735,15 @@ class _BatchedBase:
             out[:, j] = self._physics.initial_state(rng)
         return out
 
+    def _keep_rows(self, rows: Any) -> Ints:
+        """Checks ``rows`` (:func:`problems._batch.keep_rows`) and keeps those copies'
+        generators and reset flags; the backend keeps its arrays."""
+        idx = keep_rows(rows, self.num_envs)
+        self._rngs = [self._rngs[i] for i in idx]
+        self._ever_reset = self._ever_reset[idx]
+        self.num_envs = int(idx.size)
+        return idx
+
     def _action_error(self, what: str) -> ValueError:
         return ValueError(f"{self.env_id}: invalid actions, {what}")
 
@@ -787,6 +796,22 @@ class NumpyClassicControl(_BatchedBase):
         self._obs[rows] = self._physics.np_reset_obs(init)
         self._ever_reset[rows] = True
         return self._obs.copy()
+
+    def keep(self, rows: Any) -> None:
+        """Drop every copy but ``rows`` (strictly increasing indices): copy ``rows[j]``
+        becomes copy ``j`` and goes on exactly where it was (state, step count, generator),
+        and ``num_envs`` becomes ``len(rows)``. A rollout calls this once most episodes
+        have ended, so that it steps the live ones only.
+
+        Raises:
+            ValueError: ``rows`` is empty, not 1-D integers, unsorted, repeated or out of
+                range (nothing is dropped).
+        """
+        idx = self._keep_rows(rows)
+        self._state = np.ascontiguousarray(self._state[:, idx])
+        self._flag = self._flag[idx]
+        self._elapsed = self._elapsed[idx]
+        self._obs = self._obs[idx]
 
     @property
     def state(self) -> F64:
@@ -963,6 +988,15 @@ class TorchClassicControl(_BatchedBase):
         self._elapsed = self._elapsed + 1
         truncated = self._elapsed >= self.max_episode_steps
         return obs, reward, terminated, truncated
+
+    def keep(self, rows: Any) -> None:
+        """Drop every copy but ``rows``, as :meth:`NumpyClassicControl.keep` (the tensors'
+        autograd history is kept)."""
+        idx = torch.as_tensor(self._keep_rows(rows), device=self.device)
+        self._state = self._state.index_select(1, idx)
+        self._flag = self._flag.index_select(0, idx)
+        self._elapsed = self._elapsed.index_select(0, idx)
+        self._obs = self._obs.index_select(0, idx)
 
     def detach_(self) -> None:
         """Cuts the autograd history of the state in place (for long rollouts whose early

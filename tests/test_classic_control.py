@@ -414,3 +414,62 @@ def test_detach_cuts_the_history_of_earlier_steps() -> None:
     assert envs.step(a)[1].requires_grad
     envs.detach_()
     assert not envs.step(torch.zeros(2, 1, dtype=torch.float64))[1].requires_grad
+
+
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+@pytest.mark.parametrize("env_id", ["CartPole-v1", "Acrobot-v1", "Pendulum-v1"])
+def test_keep_drops_copies_and_the_rest_go_on_as_in_gymnasium(env_id: str, backend: str) -> None:
+    """After ``keep(rows)`` the kept copies step on exactly as their Gymnasium twins, step
+    counts (truncation) and generators (an unseeded reset) included."""
+    seeds = list(range(300, 300 + N))
+    envs = _make(env_id, backend)
+    gym_envs, gym_obs = _gym_envs(env_id, seeds)
+    envs.reset(seed=seeds)
+    act, rng = _policy(env_id), np.random.default_rng(2)
+    kept = np.arange(N)
+    steps = envs.max_episode_steps + 3
+    if backend == "torch" and env_id == "Acrobot-v1":
+        steps = TORCH_ACROBOT_STEPS  # chaotic: see test_rollout_equals_gymnasium_step_by_step
+    for t in range(steps):
+        if t in (5, 40):
+            drop = rng.choice(kept.size, size=kept.size // 3, replace=False)
+            at = np.setdiff1d(np.arange(kept.size), drop)
+            envs.keep(at)
+            kept = kept[at]
+            assert envs.num_envs == kept.size
+            gym_obs = gym_obs[at]
+        actions = act(gym_obs, rng)
+        expected = _gym_step([gym_envs[i] for i in kept], actions)
+        got = envs.step(_as_input(envs, actions))
+        for name, ours, theirs in zip(NAMES, got, expected, strict=True):
+            _assert_matches(backend, ours, theirs, f"{env_id} step {t}: {name}")
+        gym_obs = expected[0]
+    assert kept.size == N - 2 - 2  # dropped twice
+    assert expected[3].all() or steps == TORCH_ACROBOT_STEPS  # truncated at the end
+    theirs = np.stack([gym_envs[i].reset()[0] for i in kept])  # each copy's own generator
+    _assert_matches(backend, envs.reset(), theirs, "unseeded reset after keep")
+
+
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+@pytest.mark.parametrize(
+    ("rows", "message"),
+    [
+        ([], "non-empty 1-D array"),
+        ([[0, 1]], "non-empty 1-D array"),
+        ([0.0, 1.0], "non-empty 1-D array"),
+        ([1, 0], "strictly increasing"),
+        ([0, 0], "strictly increasing"),
+        ([0, N], f"indices in 0..{N - 1}"),
+        ([-1, 2], f"indices in 0..{N - 1}"),
+    ],
+)
+def test_bad_keep_is_named_and_drops_nothing(backend: str, rows: Any, message: str) -> None:
+    envs = _make("CartPole-v1", backend)
+    envs.reset(seed=SEEDS)
+    with pytest.raises(ValueError, match=message):
+        envs.keep(rows)
+    assert envs.num_envs == N
+    zeros = np.zeros(N, dtype=np.int64)
+    expected = _gym_step(_gym_envs("CartPole-v1", SEEDS)[0], zeros)
+    got = envs.step(_as_input(envs, zeros))
+    _assert_matches(backend, got[0], expected[0], "step after a refused keep")

@@ -4,6 +4,7 @@ one-genome-at-a-time loop over Gymnasium's own env, and the progressive fitness 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -11,16 +12,20 @@ import pytest
 import torch
 from gymnasium import spaces
 
+from problems import classic_control
 from problems.control import make_problem
 from torchagent.evaluation import (
     ActionMap,
     EpisodicProblem,
     ObservationScaler,
+    Rollout,
     passes,
     progressive_fitness,
+    rollout,
 )
 from torchagent.genome import Genome
 from torchagent.innovation import InnovationRegistry
+from torchagent.nn.population import PopulationNet
 from torchagent.operators import initial_population
 from torchagent.reference import ReferenceNetwork
 
@@ -237,3 +242,62 @@ def test_unknown_env_id_says_how_to_list_problems() -> None:
 
     with pytest.raises(ValueError, match="torchagent problems"):
         registry.get("NoSuchEnv-v9")
+
+
+# ------------------------------------------------------------------- compaction
+class Recorder:
+    """Wraps a batched env and records how many copies each step got; ``keep`` is passed on
+    only when ``with_keep`` (else the rollout cannot drop copies and must not try)."""
+
+    def __init__(self, env: Any, with_keep: bool) -> None:
+        self.env, self.sizes = env, []
+        self.num_envs = env.num_envs
+        if with_keep:
+            self.keep = env.keep
+
+    def reset(self, seed: Any = None, mask: Any = None) -> Any:
+        return self.env.reset(seed=seed, mask=mask)
+
+    def step(self, actions: Any) -> Any:
+        self.sizes.append(len(actions))
+        return self.env.step(actions)
+
+
+@pytest.mark.parametrize("envs", [1, 3])
+@pytest.mark.parametrize("backend", ["numba", "torch"])
+@pytest.mark.parametrize("env_id", ["CartPole-v1", "Acrobot-v1", "MountainCarContinuous-v0"])
+def test_compaction_changes_no_return_and_no_step_count(
+    env_id: str, backend: str, envs: int
+) -> None:
+    probe = classic_control.make_batched(env_id, 1)
+    act = probe.action_space
+    n_out = int(act.n if isinstance(act, spaces.Discrete) else act.shape[0])
+    genomes = population(40, probe.observation_space.shape[0], n_out, seed=4)
+    seeds = [int(s) for s in np.random.default_rng(9).integers(0, 2**31 - 1, 40 * envs)]
+    actions, scaler = ActionMap(act), ObservationScaler(probe.observation_space)
+
+    def play(compact: bool, env: Any, max_steps: int | None = None) -> Rollout:
+        net = PopulationNet(genomes, envs, backend=backend, dtype=torch.float64)  # type: ignore[arg-type]
+        return rollout(net, env, seeds, actions, scaler, max_steps, compact=compact)
+
+    plain = play(False, classic_control.make_batched(env_id, 40 * envs))
+    kept = Recorder(classic_control.make_batched(env_id, 40 * envs), with_keep=True)
+    masked = Recorder(classic_control.make_batched(env_id, 40 * envs), with_keep=False)
+    for env in (kept, masked):
+        got = play(True, env)
+        np.testing.assert_array_equal(got.steps, plain.steps)
+        np.testing.assert_array_equal(got.returns, plain.returns)
+
+    def on_torch() -> Any:
+        return classic_control.make_batched(env_id, 40 * envs, backend="torch", dtype=torch.float64)
+
+    got, expected = play(True, on_torch()), play(False, on_torch())
+    np.testing.assert_array_equal(got.steps, expected.steps)
+    np.testing.assert_array_equal(got.returns, expected.returns)
+    assert set(masked.sizes) == {40 * envs}  # without keep every copy gets its action
+    if env_id == "CartPole-v1":  # short, unequal episodes: most copies were dropped
+        assert kept.sizes[0] == 40 * envs and kept.sizes[-1] <= 10 * envs
+    short = play(True, classic_control.make_batched(env_id, 40 * envs), max_steps=30)
+    capped = play(False, classic_control.make_batched(env_id, 40 * envs), max_steps=30)
+    np.testing.assert_array_equal(short.returns, capped.returns)
+    np.testing.assert_array_equal(short.steps, capped.steps)

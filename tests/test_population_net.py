@@ -157,6 +157,60 @@ def test_matches_reference_with_partial_resets(
         assert got.min() >= 0.0 and got.max() <= 1.0
 
 
+@pytest.mark.parametrize("envs", [1, 3, 9])
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_stepping_some_genomes_leaves_the_others_where_they_were(
+    backend: Backend, envs: int
+) -> None:
+    """``genomes=`` steps only those genomes: each row must match a reference network
+    stepped at the steps its genome was active, memory history and resets included."""
+    genomes = population(0)
+    n = len(genomes)
+    obs, masks = episode(0, n * envs)
+    rng = np.random.default_rng(7)
+    nets = [ReferenceNetwork(genomes[b // envs]) for b in range(n * envs)]
+    net = PopulationNet(list(genomes), envs, backend=backend, dtype=torch.float64)
+    stepped = np.zeros(n, dtype=np.int64)
+    for t in range(STEPS):
+        if masks[t].any():
+            net.reset_state(masks[t])
+            for b in np.flatnonzero(masks[t]):
+                nets[b].reset()
+        kind = t % 5
+        if kind == 0:
+            active = np.arange(n)  # all, spelled out
+        elif kind == 1:
+            active = np.array([], dtype=np.int64)  # none
+        else:
+            active = np.flatnonzero(rng.random(n) < 0.5)
+        rows = (active[:, None] * envs + np.arange(envs)).ravel()
+        x = obs[t, rows]
+        y = net(x, genomes=active) if kind != 4 else net(torch.as_tensor(x), genomes=active)
+        y = y.detach().numpy() if isinstance(y, torch.Tensor) else y
+        assert y.shape == (rows.size, N_OUT)
+        expected = np.array([nets[b].step(obs[t, b].tolist()) for b in rows]).reshape(-1, N_OUT)
+        np.testing.assert_allclose(y, expected, rtol=0, atol=TOL[torch.float64])
+        stepped[active] += 1
+    assert stepped.min() > 0 and stepped.max() < STEPS  # every genome sat some steps out
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_bad_genome_subsets_are_refused(backend: Backend) -> None:
+    net = PopulationNet(list(population(0))[:4], 2, backend=backend)
+    for genomes, message in [
+        ([2, 1], "strictly increasing"),
+        ([1, 1], "strictly increasing"),
+        ([0, 4], r"indices in 0\.\.3"),
+        ([-1], r"indices in 0\.\.3"),
+        ([[0, 1]], "1-D array of genome indices"),
+        ([0.0, 1.0], "1-D array of genome indices"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            net(np.zeros((4, N_IN)), genomes=genomes)
+    with pytest.raises(ValueError, match=r"expects \(4, 3\) = \(len\(genomes\)"):
+        net(np.zeros((8, N_IN)), genomes=[0, 3])
+
+
 @pytest.mark.parametrize("dtype", DTYPES)
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_matches_genome_modules(backend: Backend, dtype: torch.dtype) -> None:

@@ -146,6 +146,7 @@ def rollout(
     observations: ObservationScaler,
     max_steps: int | None = None,
     name: str = "env",
+    compact: bool = True,
 ) -> Rollout:
     """Play one episode on every row: row ``b`` is genome ``b // E`` of ``net`` on copy
     ``b`` of ``env``, reset with ``seeds[b]``.
@@ -157,6 +158,14 @@ def rollout(
     -inf (the worst fitness), and a warning naming ``name`` and the seed is logged; the
     other rows go on.
 
+    Compaction (``compact``, the default): once at most three quarters of the genomes
+    still computed have a live row, the others are dropped. The net then steps only the
+    genomes with a live row (``PopulationNet(..., genomes=)``), and an env with a
+    ``keep(rows)`` method (the classic-control envs have one) keeps only their copies;
+    an env without one goes on receiving actions for every copy (the last ones for the
+    dropped copies, whose episodes have ended). The returns and step counts are the same
+    either way; only the work done for rows whose episode is over is saved.
+
     Raises:
         ValueError: the sizes of ``net``, ``env`` and ``seeds`` disagree.
     """
@@ -165,34 +174,73 @@ def rollout(
         raise ValueError(
             f"the net has {b} rows, the env {env.num_envs} copies and {len(seeds)} seeds"
         )
+    n_gen, e = net.n_genomes, net.envs_per_genome
+    can_keep = compact and callable(getattr(env, "keep", None))
     obs = np.asarray(env.reset(seed=list(seeds)), dtype=np.float64)
     net.reset_state()
     returns = np.zeros(b)
     steps = np.zeros(b, dtype=np.int64)
     alive = np.ones(b, dtype=bool)
     failed = np.zeros(b, dtype=bool)
+    genomes = np.arange(n_gen)  # the genomes the net steps
+    held = np.arange(b)  # the rows the env holds, in its order (obs, rewards, flags)
+    sel: slice | np.ndarray = slice(None)  # ``held`` as an index (a view while it is all)
+    pos: np.ndarray | None = None  # where the net's rows sit in ``held``; None: all of them
+    last: np.ndarray | None = None  # the last actions of every held row
+    ended = False  # whether some episode ended at the last step (compaction looks then)
     t = 0
     with torch.no_grad():
         while True:
             if not np.isfinite(obs).all():  # rare: the row-wise check only then
-                bad = alive & ~np.isfinite(obs).all(axis=1)
+                bad = np.zeros(b, dtype=bool)
+                bad[sel] = ~np.isfinite(obs).all(axis=1)
+                bad &= alive
                 if bad.any():
                     _fail(bad, failed, alive, returns, seeds, name, t, "observation")
+                    ended = True
                 obs = np.where(np.isfinite(obs), obs, 0.0)  # keep NaN out of the net
             if not alive.any() or (max_steps is not None and t >= max_steps):
                 break
-            y = net(observations(obs))
-            obs, reward, terminated, truncated = env.step(actions(y))
+            if compact and ended:
+                live = np.flatnonzero(alive.reshape(n_gen, e).any(axis=1))
+                if 4 * live.size <= 3 * genomes.size:
+                    genomes = live
+                    rows = (genomes[:, None] * e + np.arange(e)).ravel()
+                    at = np.searchsorted(held, rows)
+                    if can_keep:
+                        env.keep(at)  # type: ignore[attr-defined]
+                        obs, held, sel, pos = obs[at], rows, rows, None
+                    else:
+                        pos = at
+                        assert last is not None
+                        last = np.array(last, copy=True)
+            x = obs if pos is None else obs[pos]
+            y = net(observations(x), genomes=None if genomes.size == n_gen else genomes)
+            act = actions(y)
+            if pos is None:
+                last = act
+            else:
+                assert last is not None
+                last[pos] = act
+                act = last
+            obs, reward, terminated, truncated = env.step(act)
             obs = np.asarray(obs, dtype=np.float64)
             reward = np.asarray(reward, dtype=np.float64)
-            steps += alive  # the step that gave a bad reward was taken: it counts
+            live_held = alive[sel]
+            steps[sel] += live_held  # the step that gave a bad reward was taken: it counts
+            failing = False
             if not np.isfinite(reward).all():
-                bad = alive & ~np.isfinite(reward)
+                bad = np.zeros(b, dtype=bool)
+                bad[sel] = ~np.isfinite(reward)
+                bad &= alive
                 if bad.any():
                     _fail(bad, failed, alive, returns, seeds, name, t, "reward")
+                    live_held, failing = alive[sel], True
                 reward = np.where(np.isfinite(reward), reward, 0.0)
-            returns += np.where(alive, reward, 0.0)
-            alive &= ~(np.asarray(terminated) | np.asarray(truncated))
+            returns[sel] += np.where(live_held, reward, 0.0)
+            going = live_held & ~(np.asarray(terminated) | np.asarray(truncated))
+            ended = failing or bool((going != live_held).any())
+            alive[sel] = going
             t += 1
     returns[failed] = -np.inf
     return Rollout(returns, steps)
@@ -279,6 +327,8 @@ class EpisodicProblem:
         name: for messages and reports.
         progress: show a tqdm bar over the scenario rounds of each evaluation (for long
             ones, such as the Box2D tasks); off by default.
+        compact: let :func:`rollout` stop computing genomes whose episodes have all
+            ended (the same fitnesses, less work; off only to measure the difference).
 
     Raises:
         ValueError: bad spaces or settings.
@@ -300,6 +350,7 @@ class EpisodicProblem:
         max_steps: int | None = None,
         name: str = "episodic",
         progress: bool = False,
+        compact: bool = True,
     ) -> None:
         if scenarios < 1:
             raise ValueError(f"scenarios must be >= 1, got {scenarios}")
@@ -313,6 +364,7 @@ class EpisodicProblem:
         self.scenarios = scenarios
         self.progressive = progressive
         self.threshold = threshold
+        self.compact = compact
         self.backend = backend
         self.dtype = dtype
         self.threads = threads
@@ -354,6 +406,7 @@ class EpisodicProblem:
                 self.observations,
                 self.max_steps,
                 self.name,
+                self.compact,
             )
         finally:
             close = getattr(env, "close", None)

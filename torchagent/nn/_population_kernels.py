@@ -55,16 +55,17 @@ def _step_single(
     edge_ptr: np.ndarray,
     edge_src: np.ndarray,
     weight: np.ndarray,
+    active: np.ndarray,
     zero: float,
     one: float,
     two: float,
     mod_scale: float,
 ) -> None:
-    """One time step of every genome on its one environment, in place.
+    """One time step of the ``active`` genomes on their one environment each, in place.
 
     Args:
-        obs: ``(n_genomes, n_in)`` observations.
-        out: ``(n_genomes, n_out)``, receives the output node values.
+        obs: ``(n_active, n_in)`` observations, row ``q`` for genome ``active[q]``.
+        out: ``(n_active, n_out)``, receives the output node values.
         vals: ``(n_genomes, max_slots)`` scratch node values; slot = rank of the node id
             within its genome, so inputs, bias and outputs sit at their ids.
         hist1: ``(n_nodes,)`` U(t-1) of every computed node (CSR order); updated.
@@ -77,6 +78,7 @@ def _step_single(
         edge_ptr: ``(n_nodes + 1,)`` each computed node's range of incoming edges.
         edge_src: slot of each edge's source.
         weight: each edge's weight.
+        active: the genomes to step (int64); the others' state is left as it is.
         zero: 0 in the state dtype.
         one: 1 in the state dtype.
         two: 2 in the state dtype.
@@ -87,9 +89,10 @@ def _step_single(
     """
     n_in = obs.shape[1]
     n_out = out.shape[1]
-    for g in numba.prange(node_ptr.shape[0] - 1):
+    for q in numba.prange(active.shape[0]):
+        g = active[q]
         for i in range(n_in):
-            vals[g, i] = obs[g, i]
+            vals[g, i] = obs[q, i]
         vals[g, n_in] = one
         first = fresh[g] != 0
         for j in range(node_ptr[g], node_ptr[g + 1]):
@@ -114,7 +117,7 @@ def _step_single(
                 v = one / (one + math.exp(-v))
             vals[g, node_slot[j]] = v
         for k in range(n_out):
-            out[g, k] = vals[g, n_in + 1 + k]
+            out[q, k] = vals[g, n_in + 1 + k]
 
 
 def _step_lanes(
@@ -131,17 +134,20 @@ def _step_lanes(
     edge_ptr: np.ndarray,
     edge_src: np.ndarray,
     weight: np.ndarray,
+    active: np.ndarray,
     envs: int,
     zero: float,
     one: float,
     two: float,
     mod_scale: float,
 ) -> None:
-    """One time step of every genome on each of its ``envs`` environments, in place.
+    """One time step of the ``active`` genomes on each of their ``envs`` environments, in
+    place.
 
     Args:
-        obs: ``(n_genomes * envs, n_in)`` observations, genome-major rows.
-        out: ``(n_genomes * envs, n_out)``, receives the output node values.
+        obs: ``(n_active * envs, n_in)`` observations, genome-major rows: rows
+            ``q * envs ..`` for genome ``active[q]``.
+        out: ``(n_active * envs, n_out)``, receives the output node values.
         vals: ``(n_genomes, max_slots, lanes)`` scratch node values, ``lanes`` the
             environment count rounded up to a multiple of :data:`LANES`.
         hist1: ``(n_nodes, lanes)`` U(t-1) of every computed node (CSR order); updated.
@@ -154,6 +160,7 @@ def _step_lanes(
         edge_ptr: each computed node's range of incoming edges.
         edge_src: slot of each edge's source.
         weight: each edge's weight.
+        active: the genomes to step (int64); the others' state is left as it is.
         envs: environments per genome (rows of ``obs`` per genome).
         zero: 0 in the state dtype.
         one: 1 in the state dtype.
@@ -163,8 +170,9 @@ def _step_lanes(
     n_in = obs.shape[1]
     n_out = out.shape[1]
     lanes = vals.shape[2]
-    for g in numba.prange(node_ptr.shape[0] - 1):
-        r0 = g * envs
+    for q in numba.prange(active.shape[0]):
+        g = active[q]
+        r0 = q * envs
         for e in range(envs):
             for i in range(n_in):
                 vals[g, i, e] = obs[r0 + e, i]

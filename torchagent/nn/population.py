@@ -531,6 +531,7 @@ class PopulationNet(nn.Module):
                 f"threads={threads} exceeds numba's maximum of {kernels.max_threads()} "
                 f"(NUMBA_NUM_THREADS)"
             )
+        self._all: np.ndarray | None = None  # arange(n_genomes), made on first use
         self._lanes = (
             1
             if self.envs_per_genome == 1
@@ -638,45 +639,94 @@ class PopulationNet(nn.Module):
             self.u2 = self.u2.detach()
 
     # --------------------------------------------------------------------- forward
-    def forward(self, obs: Any, weight: Tensor | None = None) -> Any:
-        """One time step of every row.
+    def forward(self, obs: Any, weight: Tensor | None = None, *, genomes: Any = None) -> Any:
+        """One time step of every row, or of the rows of some genomes only.
 
         Args:
             obs: observations ``(batch_size, n_inputs)``, genome-major rows; a numpy array
-                (or array-like) or a tensor.
+                (or array-like) or a tensor. With ``genomes``, ``(len(genomes) *
+                envs_per_genome, n_inputs)``: the rows of those genomes, in their order.
             weight: weights to use instead of :attr:`weight` for this call, shaped and
                 ordered like it (for instance a differentiable function of other
                 tensors); the numba backend reads its values only.
+            genomes: None for all genomes, or the strictly increasing indices of the genomes
+                to step (a 1-D integer array or sequence). The other genomes are not
+                stepped: their memory history and first-step flags stay as they are, so
+                they go on later as if no time had passed. The numba backend computes the
+                given genomes only (a rollout whose other episodes have ended pays for the
+                live ones alone); the torch backend computes every genome and keeps the
+                state of the others (the same results, no saving).
 
         Returns:
-            Output node values ``(batch_size, n_outputs)`` in [0, 1], in the net's dtype: a
-            numpy array for numpy input (computed without autograd), a tensor for tensor
-            input (recording autograd for the torch backend unless under
+            Output node values ``(rows, n_outputs)`` in [0, 1] for the rows of ``obs``, in
+            the net's dtype: a numpy array for numpy input (computed without autograd), a
+            tensor for tensor input (recording autograd for the torch backend unless under
             ``torch.no_grad()``, which is also the faster path on CPU).
 
         Raises:
-            ValueError: ``obs`` has the wrong shape (both shapes are named), ``weight``
-                the wrong shape, dtype or device, or the numba backend was given tensors
-                off the CPU.
+            ValueError: ``obs`` has the wrong shape (both shapes are named), ``genomes`` is
+                not strictly increasing valid indices, ``weight`` has the wrong shape,
+                dtype or device, or the numba backend was given tensors off the CPU.
         """
         as_numpy = not isinstance(obs, Tensor)
         if as_numpy:
             obs = np.asarray(obs)
-        expected = (self.batch_size, self.n_inputs)
+        active = None if genomes is None else self._check_genomes(genomes)
+        n = self.n_genomes if active is None else active.size
+        expected = (n * self.envs_per_genome, self.n_inputs)
         if tuple(obs.shape) != expected:
+            what = "n_genomes" if active is None else "len(genomes)"
             raise ValueError(
                 f"obs has shape {tuple(obs.shape)} but this population net expects "
-                f"{expected} = (n_genomes * envs_per_genome, n_inputs)"
+                f"{expected} = ({what} * envs_per_genome, n_inputs)"
             )
+        if active is not None and active.size == self.n_genomes:
+            active = None  # every genome: the plain call
         w = self.weight if weight is None else self._check_weight(weight)
         if self.backend == "numba":
-            return self._forward_numba(obs, w.detach(), as_numpy)
+            return self._forward_numba(obs, w.detach(), as_numpy, active)
         if not as_numpy:
-            return self._forward_torch(obs.to(device=w.device, dtype=w.dtype), w)
+            return self._forward_subset(obs.to(device=w.device, dtype=w.dtype), w, active)
         # Numbers in, numbers out: no graph is recorded (nor carried by the history).
         with torch.no_grad():
             x = torch.from_numpy(np.ascontiguousarray(obs)).to(device=w.device, dtype=w.dtype)
-            return self._forward_torch(x, w).cpu().numpy()
+            return self._forward_subset(x, w, active).cpu().numpy()
+
+    def _check_genomes(self, genomes: Any) -> np.ndarray:
+        g = genomes.detach().cpu().numpy() if isinstance(genomes, Tensor) else genomes
+        g = np.asarray(g)
+        if g.ndim != 1 or (g.size and g.dtype.kind not in "iu"):
+            raise ValueError(
+                f"genomes must be a 1-D array of genome indices, got shape {g.shape} of {g.dtype}"
+            )
+        g = g.astype(np.int64)
+        if g.size and (g[0] < 0 or g[-1] >= self.n_genomes or np.any(np.diff(g) <= 0)):
+            raise ValueError(
+                f"genomes must be strictly increasing indices in 0..{self.n_genomes - 1}, "
+                f"got {g[:10].tolist()}{' ...' if g.size > 10 else ''}"
+            )
+        return g
+
+    def _forward_subset(self, x: Tensor, w: Tensor, active: np.ndarray | None) -> Tensor:
+        """The torch backend on the rows of the ``active`` genomes: every genome is
+        computed (the inactive ones on zero inputs) and the inactive ones' state restored."""
+        if active is None:
+            return self._forward_torch(x, w)
+        e = self.envs_per_genome
+        on = torch.zeros(self.n_genomes, dtype=torch.bool, device=x.device)
+        on[torch.as_tensor(active, device=x.device)] = True
+        rows = on.repeat_interleave(e)
+        full = x.new_zeros((self.batch_size, self.n_inputs))
+        full[rows] = x
+        fresh, u1, u2 = self.fresh.clone(), self.u1, self.u2
+        out = self._forward_torch(full, w)
+        self.fresh = torch.where(on[:, None], self.fresh, fresh)
+        self._any_fresh = bool(self.fresh.any())
+        if self._n_mem:
+            stepped = on.index_select(0, self.mem_genome)[:, None]
+            self.u1 = torch.where(stepped, self.u1, u1)
+            self.u2 = torch.where(stepped, self.u2, u2)
+        return out[rows]
 
     def _check_weight(self, weight: Any) -> Tensor:
         if not isinstance(weight, Tensor):
@@ -689,7 +739,7 @@ class PopulationNet(nn.Module):
             )
         return weight
 
-    def _forward_numba(self, obs: Any, w: Tensor, as_numpy: bool) -> Any:
+    def _forward_numba(self, obs: Any, w: Tensor, as_numpy: bool, active: Any) -> Any:
         from torchagent.nn import _population_kernels as kernels
 
         if w.device.type != "cpu":
@@ -704,7 +754,13 @@ class PopulationNet(nn.Module):
             # The weights changed dtype (``.double()``): the history restarts in the new one.
             self._alloc_numba_state(dt)
         x = np.ascontiguousarray(obs, dtype=dt)
-        out = np.empty((self.batch_size, self.n_outputs), dt)
+        out = np.empty((x.shape[0], self.n_outputs), dt)
+        if active is None:
+            if self._all is None:
+                self._all = np.arange(self.n_genomes, dtype=np.int64)
+            genomes = self._all
+        else:
+            genomes = active
         p = self._program
         t = dt.type
         structure = (p.node_ptr, p.node_slot, p.node_act, p.node_mem, p.edge_ptr, p.edge_src)
@@ -714,8 +770,11 @@ class PopulationNet(nn.Module):
         kernel = kernels.kernel(lanes=lanes, parallel=self.threads != 1)
         extra = (self.envs_per_genome,) if lanes else ()
         with kernels.thread_count(self.threads):
-            kernel(x, out, *state, *structure, weight, *extra, *consts)
-        self._np_fresh[:] = 0
+            kernel(x, out, *state, *structure, weight, genomes, *extra, *consts)
+        if active is None:
+            self._np_fresh[:] = 0
+        else:
+            self._np_fresh[active] = 0
         return out if as_numpy else torch.from_numpy(out)
 
     def _forward_torch(self, x: Tensor, w: Tensor) -> Tensor:
