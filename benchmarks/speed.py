@@ -15,7 +15,8 @@ Prints, in one run on this machine:
 4. rollout compaction: one generation (population 200, 5 scenarios, full and progressive)
    on CartPole-v1, Acrobot-v1 and MountainCar-v0 from the same state, with the rollout
    dropping genomes whose episodes have all ended (the default) and without; the
-   fitnesses are asserted identical, the generation's seconds and the ratio printed. The
+   fitnesses are asserted identical, the generation's seconds (best of 3) and the ratio
+   printed. The
    genomes come from a short run (generation 5), so that episode lengths differ as they do
    in a run.
 
@@ -26,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -164,17 +166,18 @@ def compaction_times(quick: bool) -> None:
             for _ in range(2 if quick else 5):
                 agent.step()
             start = copy.deepcopy(agent.state)
-            times, fitnesses = [], []
-            for compact in (True, False):
-                run = Agent.from_state(
-                    copy.deepcopy(start),
-                    make_problem(env_id, progressive=progressive, compact=compact),
-                )
-                t0 = time.perf_counter()
-                run.step()
-                times.append(time.perf_counter() - t0)
-                fitnesses.append([g.fitness for g in run.state.genomes])
-            assert fitnesses[0] == fitnesses[1], "compaction changed a fitness"
+            times, fitnesses = [math.inf, math.inf], []
+            for _ in range(3):  # best of three, alternating
+                for i, compact in enumerate((True, False)):
+                    run = Agent.from_state(
+                        copy.deepcopy(start),
+                        make_problem(env_id, progressive=progressive, compact=compact),
+                    )
+                    t0 = time.perf_counter()
+                    run.step()
+                    times[i] = min(times[i], time.perf_counter() - t0)
+                    fitnesses.append([g.fitness for g in run.state.genomes])
+            assert all(f == fitnesses[0] for f in fitnesses), "compaction changed a fitness"
             mode = "progressive" if progressive else "full"
             print(
                 f"   {env_id:<16} {mode:<12} {times[0]:>9.3f} {times[1]:>8.3f} "

@@ -24,7 +24,7 @@ together. Each copy behaves as ``gymnasium.make(env_id)`` (Gymnasium 1.x, with i
 Two backends, chosen by measurement (``benchmarks/envs.py``: 1000 copies, one CPU thread;
 figures vary by about 2x with the machine's load, ratios less):
 
-- ``"numpy"``, the fast CPU one: 1.7 M (Acrobot) to 14-22 M (MountainCar) env-steps/s,
+- ``"numpy"``, the fast CPU one: 2.9 M (Acrobot) to 14-22 M (MountainCar) env-steps/s,
   30 to 240 times one Gymnasium env. It reproduces Gymnasium's arithmetic bit for bit,
   which takes some care because Gymnasium mixes precisions and calls scalar functions: a
   numpy ``float64`` scalar ``x ** 2`` is libm ``pow``, not ``x * x`` (they differ in about
@@ -35,9 +35,11 @@ figures vary by about 2x with the machine's load, ratios less):
   reset in float64 and every later one from its float32 state, mixing float32 and Python
   floats under NEP 50, followed operation by operation. So observations (float32), rewards
   (float64), ``terminated``, ``truncated`` and the float64 state equal Gymnasium's exactly.
-  Numba does not clearly pay: a fused, bit-exact numba loop for Acrobot (the costliest
-  task) ran 1.4 times the numpy step after 1.5 s of compilation, its time being in the
-  same libm ``pow``/``sin``/``cos`` calls, and it would be a new dependency.
+  Acrobot, the costliest task, steps in one numba loop (compiled on first use, about
+  1.5 s), operation for operation the numpy array step (kept as its tested reference):
+  the same bits, 1.5 to 3 times faster at 1000 copies, where the time is in the same libm
+  ``pow``/``sin``/``cos`` calls, and some 90 times faster at 10 copies, where numpy's
+  per-call overhead was everything (the later rounds of a progressive evaluation).
 - ``"torch"``, differentiable and device-agnostic: the same equations in one torch dtype
   (float32 by default, float64 on request), written functionally (no in-place update of
   anything autograd may need), so gradients flow from observations and rewards back to
@@ -62,6 +64,7 @@ the Gymnasium env clips them: MountainCarContinuous's reward uses the unclipped 
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any, Literal, overload
@@ -529,6 +532,96 @@ class _Pendulum(_Physics):
         return new_state, flag, self.torch_reset_obs(new_state), -costs, terminated
 
 
+def _acrobot_loop(
+    state: F64,
+    action: npt.NDArray[np.int64],
+    torques: F64,
+    c: F64,
+    two: float,
+    new_state: F64,
+    obs: F32,
+    terminated: Bools,
+) -> None:
+    """Acrobot's step for each copy, in one compiled loop: :meth:`_Acrobot.np_step_arrays`
+    operation for operation (the same order, the constants of
+    :attr:`_Acrobot._kernel_constants`, libm ``cos``/``sin``/``pow``), so the same bits.
+    ``two`` is 2.0 passed at run time: a literal exponent would let LLVM rewrite
+    ``pow(x, 2.0)`` as ``x * x``, which rounds differently in about 1 case in 1000."""
+    k_a, k_b, k_c, k_d, k_e, k_f, k_1, k_2, k_3, k_4, k_den = (
+        c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10],
+    )  # fmt: skip
+    m2, i1, i2, half_pi, dt, dt2, dt6, mv1, mv2, pi = (
+        c[11], c[12], c[13], c[14], c[15], c[16], c[17], c[18], c[19], c[20],
+    )  # fmt: skip
+    diff = pi - (-pi)
+    ks = np.empty((4, 4))
+    y = np.empty(4)
+    for j in range(state.shape[1]):
+        a = torques[action[j]]
+        for stage in range(4):
+            h = 0.0 if stage == 0 else (dt if stage == 3 else dt2)
+            for q in range(4):
+                y[q] = state[q, j] if stage == 0 else state[q, j] + h * ks[stage - 1, q]
+            theta1, theta2, dtheta1, dtheta2 = y[0], y[1], y[2], y[3]
+            cos2 = math.cos(theta2)
+            sin2 = math.sin(theta2)
+            d1 = k_a + m2 * (k_b + k_c * cos2) + i1 + i2
+            d2 = m2 * (k_d + k_e * cos2) + i2
+            phi2 = k_f * math.cos(theta1 + theta2 - half_pi)
+            phi1 = (
+                k_1 * math.pow(dtheta2, two) * sin2
+                - k_2 * dtheta2 * dtheta1 * sin2
+                + k_3 * math.cos(theta1 - half_pi)
+                + phi2
+            )
+            ddtheta2 = (a + d2 / d1 * phi1 - k_4 * math.pow(dtheta1, two) * sin2 - phi2) / (
+                k_den - math.pow(d2, two) / d1
+            )
+            ddtheta1 = -(d2 * ddtheta2 + phi1) / d1
+            ks[stage, 0] = dtheta1
+            ks[stage, 1] = dtheta2
+            ks[stage, 2] = ddtheta1
+            ks[stage, 3] = ddtheta2
+        for q in range(4):
+            y[q] = state[q, j] + dt6 * (ks[0, q] + 2 * ks[1, q] + 2 * ks[2, q] + ks[3, q])
+        for q in range(2):  # wrap, as Gymnasium's loops (never ending on an infinity)
+            x = y[q]
+            if math.isfinite(x):
+                while x > pi:
+                    x = x - diff
+                while x < -pi:
+                    x = x + diff
+            y[q] = x
+        for q, bound in ((2, mv1), (3, mv2)):  # np.clip, NaN passing through
+            x = y[q]
+            if x < -bound:
+                x = -bound
+            elif x > bound:
+                x = bound
+            y[q] = x
+        theta1, theta2 = y[0], y[1]
+        for q in range(4):
+            new_state[q, j] = y[q]
+        terminated[j] = -math.cos(theta1) - math.cos(theta2 + theta1) > 1.0
+        obs[j, 0] = math.cos(theta1)
+        obs[j, 1] = math.sin(theta1)
+        obs[j, 2] = math.cos(theta2)
+        obs[j, 3] = math.sin(theta2)
+        obs[j, 4] = y[2]
+        obs[j, 5] = y[3]
+
+
+@functools.cache
+def _acrobot_kernel() -> Any:
+    """:func:`_acrobot_loop` compiled by numba on first use (fastmath off), or None
+    without numba (the numpy step then runs)."""
+    try:
+        import numba
+    except ImportError:  # pragma: no cover - numba is a dependency of torchagent
+        return None
+    return numba.njit(fastmath=False, cache=False, nogil=True)(_acrobot_loop)
+
+
 class _Acrobot(_Physics):
     """Acrobot-v1 (Sutton 1996; Sutton and Barto 2018): the book's equations of motion,
     integrated by RK4 over one step of 0.2 s, in float64 in the numpy backend as Gymnasium.
@@ -589,6 +682,62 @@ class _Acrobot(_Physics):
     def np_step(
         self, state: F64, flag: Bools, action: npt.NDArray[Any]
     ) -> tuple[F64, Bools, F32, F64, Bools]:
+        kernel = _acrobot_kernel()
+        if kernel is None:
+            return self.np_step_arrays(state, flag, action)
+        n = state.shape[1]
+        new_state = np.empty((4, n))
+        obs = np.empty((n, 6), dtype=np.float32)
+        terminated = np.empty(n, dtype=np.bool_)
+        kernel(
+            np.ascontiguousarray(state),
+            np.ascontiguousarray(action, dtype=np.int64),
+            self.torques,
+            self._kernel_constants,
+            2.0,
+            new_state,
+            obs,
+            terminated,
+        )
+        return new_state, flag, obs, np.where(terminated, 0.0, -1.0), terminated
+
+    @functools.cached_property
+    def _kernel_constants(self) -> F64:
+        """The Python-float constants of :meth:`_np_dsdt` and :meth:`np_step_arrays`, each
+        computed by the same expression (so to the same bits) as there."""
+        m1, m2, l1, lc1, lc2, i1, i2, g = self._constants()
+        dt = self.dt - 0
+        return np.array(
+            [
+                m1 * lc1**2,  # d1 = (A + m2 (B + C cos2)) + I1 + I2
+                l1**2 + lc2**2,
+                2 * l1 * lc2,
+                lc2**2,  # d2 = m2 (D + E cos2) + I2
+                l1 * lc2,
+                m2 * lc2 * g,  # phi2 = F cos(theta1 + theta2 - pi / 2)
+                -m2 * l1 * lc2,  # phi1's three terms
+                2 * m2 * l1 * lc2,
+                (m1 * lc1 + m2 * l1) * g,
+                m2 * l1 * lc2,  # ddtheta2's numerator
+                m2 * lc2**2 + i2,  # and denominator
+                m2,
+                i1,
+                i2,
+                _PI / 2.0,
+                dt,
+                dt / 2.0,
+                dt / 6.0,
+                self.max_vel_1,
+                self.max_vel_2,
+                _PI,
+            ]
+        )
+
+    def np_step_arrays(
+        self, state: F64, flag: Bools, action: npt.NDArray[Any]
+    ) -> tuple[F64, Bools, F32, F64, Bools]:
+        """The step in numpy array operations: the reference for the numba loop
+        (:func:`_acrobot_loop`), and the step where numba is missing."""
         a = self.torques[action]
         y0 = (state[0], state[1], state[2], state[3])
         dt = self.dt - 0  # Gymnasium's t[1] - t[0] with t = [0, dt]

@@ -473,3 +473,28 @@ def test_bad_keep_is_named_and_drops_nothing(backend: str, rows: Any, message: s
     expected = _gym_step(_gym_envs("CartPole-v1", SEEDS)[0], zeros)
     got = envs.step(_as_input(envs, zeros))
     _assert_matches(backend, got[0], expected[0], "step after a refused keep")
+
+
+def test_acrobot_compiled_step_equals_the_array_step_bit_for_bit() -> None:
+    """The numba loop against the numpy array step on random states, wrapped angles,
+    clipped velocities and non-finite values: the same bits everywhere."""
+    from problems import classic_control
+
+    physics = classic_control._Acrobot()
+    assert classic_control._acrobot_kernel() is not None
+    rng = np.random.default_rng(0)
+    n = 20_000
+    state = np.stack(
+        [rng.uniform(-4, 4, n), rng.uniform(-4, 4, n), rng.normal(0, 6, n), rng.normal(0, 12, n)]
+    )
+    state[:, :6] = np.array([np.nan, np.inf, -np.inf, 30.0, -50.0, 7.0])[None, :]
+    action = rng.integers(0, 3, n)
+    flag = rng.random(n) < 0.5
+    with np.errstate(invalid="ignore", over="ignore"):
+        expected = physics.np_step_arrays(state, flag, action)
+    got = physics.np_step(state, flag, action)
+    for name, ours, theirs in zip(
+        ("state", "flag", "obs", "reward", "terminated"), got, expected, strict=True
+    ):
+        assert ours.dtype == theirs.dtype and ours.shape == theirs.shape, name
+        np.testing.assert_array_equal(ours, theirs, err_msg=name)  # NaN equals NaN here
