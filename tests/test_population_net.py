@@ -613,3 +613,25 @@ def test_numba_refuses_tensors_off_the_cpu() -> None:
     net = PopulationNet(list(population(0))[:2], backend="numba")
     with pytest.raises(ValueError, match="the numba backend runs on the CPU; obs is on meta"):
         net(torch.zeros(2, N_IN, device="meta"))
+
+
+@needs_numba
+def test_numba_sees_in_place_weight_changes_after_its_first_call() -> None:
+    """The numba backend keeps a numpy view of ``weight``: an optimiser-style in-place
+    update, a load_state_dict and a new parameter must all show at the next call."""
+    genomes = list(population(0))[:8]
+    obs = np.random.default_rng(3).normal(size=(16, N_IN))
+    fast = PopulationNet(genomes, 2, backend="numba", dtype=torch.float64)
+    slow = PopulationNet(genomes, 2, backend="torch", dtype=torch.float64)
+    fast(obs)  # the view is made here
+    for change in (
+        lambda net: net.weight.mul_(0.5),
+        lambda net: net.load_state_dict({**net.state_dict(), "weight": net.weight * -1.5}),
+        lambda net: setattr(net, "weight", torch.nn.Parameter(net.weight.detach() + 0.25)),
+    ):
+        with torch.no_grad():
+            change(fast)
+            change(slow)
+        fast.reset_state()
+        slow.reset_state()
+        np.testing.assert_allclose(fast(obs), slow(obs), rtol=0, atol=1e-12)

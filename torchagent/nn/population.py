@@ -532,6 +532,8 @@ class PopulationNet(nn.Module):
                 f"(NUMBA_NUM_THREADS)"
             )
         self._all: np.ndarray | None = None  # arange(n_genomes), made on first use
+        # A numpy view of ``weight`` (key: storage, dtype, size); in-place updates show.
+        self._np_weight: tuple[tuple[int, torch.dtype, int], np.ndarray] | None = None
         self._lanes = (
             1
             if self.envs_per_genome == 1
@@ -684,7 +686,7 @@ class PopulationNet(nn.Module):
             active = None  # every genome: the plain call
         w = self.weight if weight is None else self._check_weight(weight)
         if self.backend == "numba":
-            return self._forward_numba(obs, w.detach(), as_numpy, active)
+            return self._forward_numba(obs, w, as_numpy, active)
         if not as_numpy:
             return self._forward_subset(obs.to(device=w.device, dtype=w.dtype), w, active)
         # Numbers in, numbers out: no graph is recorded (nor carried by the history).
@@ -699,8 +701,8 @@ class PopulationNet(nn.Module):
             raise ValueError(
                 f"genomes must be a 1-D array of genome indices, got shape {g.shape} of {g.dtype}"
             )
-        g = g.astype(np.int64)
-        if g.size and (g[0] < 0 or g[-1] >= self.n_genomes or np.any(np.diff(g) <= 0)):
+        g = g.astype(np.int64, copy=False)
+        if g.size and (g[0] < 0 or g[-1] >= self.n_genomes or not (g[1:] > g[:-1]).all()):
             raise ValueError(
                 f"genomes must be strictly increasing indices in 0..{self.n_genomes - 1}, "
                 f"got {g[:10].tolist()}{' ...' if g.size > 10 else ''}"
@@ -748,7 +750,17 @@ class PopulationNet(nn.Module):
             if obs.device.type != "cpu":
                 raise ValueError(f"the numba backend runs on the CPU; obs is on {obs.device}")
             obs = obs.detach().numpy()
-        weight = np.ascontiguousarray(w.numpy())
+        if w is self.weight:  # the usual case: one numpy view of the parameter, kept
+            key = (w.data_ptr(), w.dtype, w.numel())
+            if self._np_weight is None or self._np_weight[0] != key:
+                view = w.detach().numpy()
+                if not view.flags.c_contiguous:  # a copy would miss in-place updates
+                    view = np.ascontiguousarray(view)
+                    key = (-1, w.dtype, -1)  # never matches: copied again next call
+                self._np_weight = (key, view)
+            weight = self._np_weight[1]
+        else:
+            weight = np.ascontiguousarray(w.detach().numpy())
         dt = weight.dtype
         if self._np_vals.dtype != dt:
             # The weights changed dtype (``.double()``): the history restarts in the new one.
@@ -769,8 +781,11 @@ class PopulationNet(nn.Module):
         lanes = self._lanes > 1
         kernel = kernels.kernel(lanes=lanes, parallel=self.threads != 1)
         extra = (self.envs_per_genome,) if lanes else ()
-        with kernels.thread_count(self.threads):
+        if self.threads is None or self.threads == 1:
             kernel(x, out, *state, *structure, weight, genomes, *extra, *consts)
+        else:
+            with kernels.thread_count(self.threads):
+                kernel(x, out, *state, *structure, weight, genomes, *extra, *consts)
         if active is None:
             self._np_fresh[:] = 0
         else:
