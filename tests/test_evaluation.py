@@ -301,3 +301,29 @@ def test_compaction_changes_no_return_and_no_step_count(
     capped = play(False, classic_control.make_batched(env_id, 40 * envs), max_steps=30)
     np.testing.assert_array_equal(short.returns, capped.returns)
     np.testing.assert_array_equal(short.steps, capped.steps)
+
+
+def test_uncompiled_bookkeeping_gives_the_same_rollout(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without numba the rollout runs the same bookkeeping function in Python: the same
+    returns and step counts, a failing row included."""
+    from torchagent import evaluation
+
+    genomes = population(3, 2, 2)
+
+    def play() -> Rollout:
+        net = PopulationNet(genomes, 1, backend="torch", dtype=torch.float64)
+        env = FaultyEnv(3)
+        return rollout(
+            net,
+            env,
+            [1, 2, 3],
+            ActionMap(FaultyEnv.action_space),
+            ObservationScaler(FaultyEnv.observation_space),
+        )
+
+    compiled = play()
+    monkeypatch.setattr(evaluation, "_accounting", lambda: evaluation._account)
+    plain = play()
+    np.testing.assert_array_equal(plain.returns, compiled.returns)
+    np.testing.assert_array_equal(plain.steps, compiled.steps)
+    assert plain.returns[0] == 10.0 and np.isinf(plain.returns[1:]).all()

@@ -20,6 +20,7 @@ no particular task.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections.abc import Callable, Sequence
@@ -184,16 +185,16 @@ def rollout(
     failed = np.zeros(b, dtype=bool)
     genomes = np.arange(n_gen)  # the genomes the net steps
     held = np.arange(b)  # the rows the env holds, in its order (obs, rewards, flags)
-    sel: slice | np.ndarray = slice(None)  # ``held`` as an index (a view while it is all)
     pos: np.ndarray | None = None  # where the net's rows sit in ``held``; None: all of them
     last: np.ndarray | None = None  # the last actions of every held row
     ended = False  # whether some episode ended at the last step (compaction looks then)
+    account = _accounting()
     t = 0
     with torch.no_grad():
         while True:
             if not np.isfinite(obs).all():  # rare: the row-wise check only then
                 bad = np.zeros(b, dtype=bool)
-                bad[sel] = ~np.isfinite(obs).all(axis=1)
+                bad[held] = ~np.isfinite(obs).all(axis=1)
                 bad &= alive
                 if bad.any():
                     _fail(bad, failed, alive, returns, seeds, name, t, "observation")
@@ -209,7 +210,7 @@ def rollout(
                     at = np.searchsorted(held, rows)
                     if can_keep:
                         env.keep(at)  # type: ignore[attr-defined]
-                        obs, held, sel, pos = obs[at], rows, rows, None
+                        obs, held, pos = obs[at], rows, None
                     else:
                         pos = at
                         assert last is not None
@@ -225,25 +226,70 @@ def rollout(
                 act = last
             obs, reward, terminated, truncated = env.step(act)
             obs = np.asarray(obs, dtype=np.float64)
-            reward = np.asarray(reward, dtype=np.float64)
-            live_held = alive[sel]
-            steps[sel] += live_held  # the step that gave a bad reward was taken: it counts
-            failing = False
-            if not np.isfinite(reward).all():
+            ended, bad_reward = account(
+                held,
+                alive,
+                steps,
+                returns,
+                np.asarray(reward, dtype=np.float64),
+                np.asarray(terminated, dtype=np.bool_),
+                np.asarray(truncated, dtype=np.bool_),
+            )
+            if bad_reward:  # rare: the step that gave it counts, its return is lost
                 bad = np.zeros(b, dtype=bool)
-                bad[sel] = ~np.isfinite(reward)
+                bad[held] = ~np.isfinite(np.asarray(reward, dtype=np.float64))
                 bad &= alive
-                if bad.any():
-                    _fail(bad, failed, alive, returns, seeds, name, t, "reward")
-                    live_held, failing = alive[sel], True
-                reward = np.where(np.isfinite(reward), reward, 0.0)
-            returns[sel] += np.where(live_held, reward, 0.0)
-            going = live_held & ~(np.asarray(terminated) | np.asarray(truncated))
-            ended = failing or bool((going != live_held).any())
-            alive[sel] = going
+                _fail(bad, failed, alive, returns, seeds, name, t, "reward")
+                ended = True
             t += 1
     returns[failed] = -np.inf
     return Rollout(returns, steps)
+
+
+def _account(
+    held: np.ndarray,
+    alive: np.ndarray,
+    steps: np.ndarray,
+    returns: np.ndarray,
+    reward: np.ndarray,
+    terminated: np.ndarray,
+    truncated: np.ndarray,
+) -> tuple[bool, bool]:
+    """One step's bookkeeping, in place: for each live row ``held[j]``, count the step, add
+    ``reward[j]`` and end the row if the step terminated or truncated it. A non-finite
+    reward is neither added nor ends the row: the caller fails it (:func:`_fail`).
+
+    Returns:
+        (whether some row ended, whether some live row got a non-finite reward).
+    """
+    ended = False
+    bad = False
+    for j in range(held.shape[0]):
+        r = held[j]
+        if not alive[r]:
+            continue
+        steps[r] += 1
+        x = reward[j]
+        if not math.isfinite(x):
+            bad = True
+            continue
+        returns[r] += x
+        if terminated[j] or truncated[j]:
+            alive[r] = False
+            ended = True
+    return ended, bad
+
+
+@functools.cache
+def _accounting() -> Callable[..., tuple[bool, bool]]:
+    """:func:`_account` compiled by numba on first use (a dozen small numpy operations a
+    step before, a quarter of a 1000-row step), or the same function uncompiled without
+    numba."""
+    try:
+        import numba
+    except ImportError:  # pragma: no cover - numba is a dependency of torchagent
+        return _account
+    return numba.njit(cache=False, nogil=True)(_account)
 
 
 def _fail(
