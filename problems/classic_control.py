@@ -831,6 +831,24 @@ def _check_num_envs(num_envs: int) -> int:
     return int(num_envs)
 
 
+_SEEDED: dict[tuple[str, int], F64] = {}
+"""Initial states by (env id, seed): the first draw of ``seeding.np_random(seed)``."""
+
+
+def _seeded_initial_state(physics: _Physics, seed: int) -> F64:
+    """The initial state ``env.reset(seed=seed)`` draws, cached (a few thousand entries
+    at most: the cache is emptied when it grows past that)."""
+    key = (physics.env_id, seed)
+    state = _SEEDED.get(key)
+    if state is None:
+        if len(_SEEDED) >= 4096:
+            _SEEDED.clear()
+        state = physics.initial_state(seeding.np_random(seed)[0])
+        state.setflags(write=False)
+        _SEEDED[key] = state
+    return state
+
+
 class _BatchedBase:
     """What both backends share: the task, the spaces, the per-copy generators and step
     counters, and the checks of seeds, masks and actions."""
@@ -855,34 +873,47 @@ class _BatchedBase:
         self.action_space: spaces.Space[Any] = gym_env.action_space
         """One copy's action space (Gymnasium's own)."""
         gym_env.close()
-        self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
+        # Per copy: None (never seeded), its seed (seeded, the first draw taken from the
+        # cache), or its generator (after an unseeded reset).
+        self._rngs: list[np.random.Generator | int | None] = [None] * self.num_envs
         self._ever_reset = np.zeros(self.num_envs, dtype=np.bool_)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.env_id!r}, num_envs={self.num_envs})"
 
-    def _reset_rows(self, seed: Sequence[int] | npt.ArrayLike | None, mask: Any) -> Ints:
-        """Indices of the copies to reset; reseeds their generators and returns them."""
+    def _reset_rows(
+        self, seed: Sequence[int] | npt.ArrayLike | None, mask: Any
+    ) -> tuple[Ints, F64]:
+        """The copies a reset touches and their initial states ``(state_dim, rows)``.
+
+        A seeded copy keeps its seed, not a generator: its first draw depends on the seed
+        alone and is cached (:func:`_seeded_initial_state`; a run resets from the same
+        few scenario seeds every generation, and building a generator costs some 16 us).
+        An unseeded reset later builds the generator and replays that draw first, so it
+        continues exactly as ``env.reset()`` after ``env.reset(seed=s)`` does.
+        """
         rows = mask_rows(mask, self.num_envs)
+        out = np.empty((self._physics.state_dim, len(rows)))
         if seed is None:
             unseeded = [int(i) for i in rows if self._rngs[i] is None]
             if unseeded:
                 raise ValueError(
                     f"copies {unseeded[:10]} have never been seeded; pass seed=[one int per env]"
                 )
-            return rows
+            for j, i in enumerate(rows):
+                rng = self._rngs[i]
+                if isinstance(rng, int):  # seeded, first draw taken: rebuild and replay it
+                    rng = seeding.np_random(rng)[0]
+                    self._physics.initial_state(rng)
+                    self._rngs[i] = rng
+                assert isinstance(rng, np.random.Generator)
+                out[:, j] = self._physics.initial_state(rng)
+            return rows, out
         seeds = check_seeds(seed, rows, self.num_envs)
-        for i, s in zip(rows, seeds, strict=True):
-            self._rngs[i] = seeding.np_random(s)[0]
-        return rows
-
-    def _initial_states(self, rows: Ints) -> F64:
-        out = np.empty((self._physics.state_dim, len(rows)))
-        for j, i in enumerate(rows):
-            rng = self._rngs[i]
-            assert rng is not None
-            out[:, j] = self._physics.initial_state(rng)
-        return out
+        for j, (i, s) in enumerate(zip(rows, seeds, strict=True)):
+            self._rngs[i] = s
+            out[:, j] = _seeded_initial_state(self._physics, s)
+        return rows, out
 
     def _keep_rows(self, rows: Any) -> Ints:
         """Checks ``rows`` (:func:`problems._batch.keep_rows`) and keeps those copies'
@@ -937,8 +968,7 @@ class NumpyClassicControl(_BatchedBase):
             ValueError: On a wrong number of seeds, a negative or non-int seed, a bad mask,
                 or ``seed=None`` for a copy never seeded.
         """
-        rows = self._reset_rows(seed, mask)
-        init = self._initial_states(rows)
+        rows, init = self._reset_rows(seed, mask)
         self._state[:, rows] = init
         self._flag[rows] = False
         self._elapsed[rows] = 0
@@ -1062,8 +1092,7 @@ class TorchClassicControl(_BatchedBase):
             ValueError: On a wrong number of seeds, a bad seed, a bad mask, or ``seed=None``
                 for a copy never seeded.
         """
-        rows = self._reset_rows(seed, mask)
-        init = self._initial_states(rows)
+        rows, init = self._reset_rows(seed, mask)
         new = torch.as_tensor(init, dtype=self.dtype).to(self.device)
         if len(rows) == self.num_envs:
             self._state = new

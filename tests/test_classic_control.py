@@ -498,3 +498,21 @@ def test_acrobot_compiled_step_equals_the_array_step_bit_for_bit() -> None:
     ):
         assert ours.dtype == theirs.dtype and ours.shape == theirs.shape, name
         np.testing.assert_array_equal(ours, theirs, err_msg=name)  # NaN equals NaN here
+
+
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+@pytest.mark.parametrize("env_id", KNOWN_ENV_IDS)
+def test_reset_sequences_follow_gymnasium_through_the_seed_cache(env_id: str, backend: str) -> None:
+    """Seeded resets draw from a cache of first draws; unseeded ones rebuild the generator
+    and replay that draw. Any sequence must match Gymnasium's own env reset alike."""
+    envs = _make(env_id, backend)
+    gym_envs, expected = _gym_envs(env_id, SEEDS)
+    _assert_matches(backend, envs.reset(seed=SEEDS), expected, "seeded")
+    for k in range(2):  # unseeded twice: the rebuilt generator goes on
+        theirs = np.stack([e.reset()[0] for e in gym_envs])
+        _assert_matches(backend, envs.reset(), theirs, f"unseeded {k}")
+    again = SEEDS[::-1]  # seeded again (cache hits), then unseeded
+    theirs = np.stack([e.reset(seed=s)[0] for e, s in zip(gym_envs, again, strict=True)])
+    _assert_matches(backend, envs.reset(seed=again), theirs, "seeded again")
+    theirs = np.stack([e.reset()[0] for e in gym_envs])
+    _assert_matches(backend, envs.reset(), theirs, "unseeded after the cache")
