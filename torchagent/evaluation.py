@@ -37,7 +37,12 @@ from torchagent.nn.population import PopulationNet
 
 
 class BatchedEnv(Protocol):
-    """``num_envs`` copies of one task stepped together, without auto-reset."""
+    """``num_envs`` copies of one task stepped together, without auto-reset.
+
+    Optionally also ``keep(rows)``: drop every copy but ``rows`` (strictly increasing
+    indices), the kept ones going on where they were, ``num_envs`` becoming ``len(rows)``;
+    :func:`rollout` then steps only the copies whose genome still has a live episode.
+    """
 
     num_envs: int
     observation_space: spaces.Space[Any]
