@@ -66,7 +66,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Literal, overload
 
 import gymnasium
@@ -214,6 +214,44 @@ class _Physics:
         raise NotImplementedError
 
 
+def _cartpole_loop(
+    state: F64,
+    action: npt.NDArray[np.int64],
+    c: F64,
+    new_state: F64,
+    obs: F32,
+    terminated: Bools,
+) -> None:
+    """CartPole's step for each copy in one compiled loop: :meth:`_CartPole.np_step_arrays`
+    operation for operation (Euler, Gymnasium's order), so the same bits."""
+    force_mag, pml, total, gravity, length, four_thirds, masspole, tau, x_thr, th_thr = (
+        c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9],
+    )  # fmt: skip
+    for j in range(state.shape[1]):
+        x, x_dot, theta, theta_dot = state[0, j], state[1, j], state[2, j], state[3, j]
+        force = force_mag if action[j] == 1 else -force_mag
+        costheta = math.cos(theta)
+        sintheta = math.sin(theta)
+        temp = (force + pml * (theta_dot * theta_dot) * sintheta) / total
+        thetaacc = (gravity * sintheta - costheta * temp) / (
+            length * (four_thirds - masspole * (costheta * costheta) / total)
+        )
+        xacc = temp - pml * thetaacc * costheta / total
+        x = x + tau * x_dot
+        x_dot = x_dot + tau * xacc
+        theta = theta + tau * theta_dot
+        theta_dot = theta_dot + tau * thetaacc
+        new_state[0, j] = x
+        new_state[1, j] = x_dot
+        new_state[2, j] = theta
+        new_state[3, j] = theta_dot
+        terminated[j] = x < -x_thr or x > x_thr or theta < -th_thr or theta > th_thr
+        obs[j, 0] = x
+        obs[j, 1] = x_dot
+        obs[j, 2] = theta
+        obs[j, 3] = theta_dot
+
+
 class _CartPole(_Physics):
     """CartPole-v1 (Barto, Sutton and Anderson 1983), Euler integration as Gymnasium."""
 
@@ -239,6 +277,47 @@ class _CartPole(_Physics):
     def np_step(
         self, state: F64, flag: Bools, action: npt.NDArray[Any]
     ) -> tuple[F64, Bools, F32, F64, Bools]:
+        kernel = _compiled(_cartpole_loop)
+        if kernel is None:
+            return self.np_step_arrays(state, flag, action)
+        n = state.shape[1]
+        new_state = np.empty((4, n))
+        obs = np.empty((n, 4), dtype=np.float32)
+        terminated = np.empty(n, dtype=np.bool_)
+        kernel(
+            np.ascontiguousarray(state),
+            np.ascontiguousarray(action, dtype=np.int64),
+            self._kernel_constants,
+            new_state,
+            obs,
+            terminated,
+        )
+        reward = np.where(terminated & flag, 0.0, 1.0)
+        return new_state, flag | terminated, obs, reward, terminated
+
+    @functools.cached_property
+    def _kernel_constants(self) -> F64:
+        """:meth:`np_step_arrays`'s constants for :func:`_cartpole_loop`."""
+        return np.array(
+            [
+                self.force_mag,
+                self.polemass_length,
+                self.total_mass,
+                self.gravity,
+                self.length,
+                4.0 / 3.0,
+                self.masspole,
+                self.tau,
+                self.x_threshold,
+                self.theta_threshold_radians,
+            ]
+        )
+
+    def np_step_arrays(
+        self, state: F64, flag: Bools, action: npt.NDArray[Any]
+    ) -> tuple[F64, Bools, F32, F64, Bools]:
+        """The step in numpy array operations: the reference for :func:`_cartpole_loop`,
+        and the step where numba is missing."""
         x, x_dot, theta, theta_dot = state
         force = np.where(action == 1, self.force_mag, -self.force_mag)
         costheta = np.cos(theta)
@@ -612,14 +691,14 @@ def _acrobot_loop(
 
 
 @functools.cache
-def _acrobot_kernel() -> Any:
-    """:func:`_acrobot_loop` compiled by numba on first use (fastmath off), or None
-    without numba (the numpy step then runs)."""
+def _compiled(loop: Callable[..., None]) -> Any:
+    """A task's step loop compiled by numba on first use (fastmath off), or None without
+    numba (the numpy array step then runs)."""
     try:
         import numba
     except ImportError:  # pragma: no cover - numba is a dependency of torchagent
         return None
-    return numba.njit(fastmath=False, cache=False, nogil=True)(_acrobot_loop)
+    return numba.njit(fastmath=False, cache=False, nogil=True)(loop)
 
 
 class _Acrobot(_Physics):
@@ -682,7 +761,7 @@ class _Acrobot(_Physics):
     def np_step(
         self, state: F64, flag: Bools, action: npt.NDArray[Any]
     ) -> tuple[F64, Bools, F32, F64, Bools]:
-        kernel = _acrobot_kernel()
+        kernel = _compiled(_acrobot_loop)
         if kernel is None:
             return self.np_step_arrays(state, flag, action)
         n = state.shape[1]

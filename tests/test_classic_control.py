@@ -475,29 +475,37 @@ def test_bad_keep_is_named_and_drops_nothing(backend: str, rows: Any, message: s
     _assert_matches(backend, got[0], expected[0], "step after a refused keep")
 
 
-def test_acrobot_compiled_step_equals_the_array_step_bit_for_bit() -> None:
-    """The numba loop against the numpy array step on random states, wrapped angles,
-    clipped velocities and non-finite values: the same bits everywhere."""
+@pytest.mark.parametrize("task", ["Acrobot-v1", "CartPole-v1"])
+def test_compiled_step_equals_the_array_step_bit_for_bit(task: str) -> None:
+    """The numba loop against the numpy array step on random states (for Acrobot wrapped
+    angles and clipped velocities), non-finite values and both flag values: the same bits
+    everywhere."""
     from problems import classic_control
 
-    physics = classic_control._Acrobot()
-    assert classic_control._acrobot_kernel() is not None
+    physics = classic_control._PHYSICS[task]()
     rng = np.random.default_rng(0)
     n = 20_000
-    state = np.stack(
-        [rng.uniform(-4, 4, n), rng.uniform(-4, 4, n), rng.normal(0, 6, n), rng.normal(0, 12, n)]
-    )
+    if task == "Acrobot-v1":
+        assert classic_control._compiled(classic_control._acrobot_loop) is not None
+        scales = [(-4, 4), (-4, 4), (-20, 20), (-40, 40)]
+        n_actions = 3
+    else:
+        assert classic_control._compiled(classic_control._cartpole_loop) is not None
+        scales = [(-3, 3), (-4, 4), (-0.3, 0.3), (-4, 4)]
+        n_actions = 2
+    state = np.stack([rng.uniform(lo, hi, n) for lo, hi in scales])
     state[:, :6] = np.array([np.nan, np.inf, -np.inf, 30.0, -50.0, 7.0])[None, :]
-    action = rng.integers(0, 3, n)
+    action = rng.integers(0, n_actions, n)
     flag = rng.random(n) < 0.5
     with np.errstate(invalid="ignore", over="ignore"):
         expected = physics.np_step_arrays(state, flag, action)
-    got = physics.np_step(state, flag, action)
+        got = physics.np_step(state, flag, action)
     for name, ours, theirs in zip(
         ("state", "flag", "obs", "reward", "terminated"), got, expected, strict=True
     ):
         assert ours.dtype == theirs.dtype and ours.shape == theirs.shape, name
         np.testing.assert_array_equal(ours, theirs, err_msg=name)  # NaN equals NaN here
+    assert got[4].any() and not got[4].all()  # both sides of the thresholds were met
 
 
 @pytest.mark.parametrize("backend", ["numpy", "torch"])
