@@ -24,8 +24,8 @@ together. Each copy behaves as ``gymnasium.make(env_id)`` (Gymnasium 1.x, with i
 Two backends, chosen by measurement (``benchmarks/envs.py``: 1000 copies, one CPU thread;
 figures vary by about 2x with the machine's load, ratios less):
 
-- ``"numpy"``, the fast CPU one: 2.9 M (Acrobot) to 14-22 M (MountainCar) env-steps/s,
-  30 to 240 times one Gymnasium env. It reproduces Gymnasium's arithmetic bit for bit,
+- ``"numpy"``, the fast CPU one: 3 M (Acrobot) to 14-22 M (CartPole, MountainCar)
+  env-steps/s, 30 to 240 times one Gymnasium env. It reproduces Gymnasium's arithmetic bit for bit,
   which takes some care because Gymnasium mixes precisions and calls scalar functions: a
   numpy ``float64`` scalar ``x ** 2`` is libm ``pow``, not ``x * x`` (they differ in about
   1 case in 1000, which Acrobot's chaos makes visible), hence ``np.float_power(x, 2.0)``;
@@ -35,11 +35,12 @@ figures vary by about 2x with the machine's load, ratios less):
   reset in float64 and every later one from its float32 state, mixing float32 and Python
   floats under NEP 50, followed operation by operation. So observations (float32), rewards
   (float64), ``terminated``, ``truncated`` and the float64 state equal Gymnasium's exactly.
-  Acrobot, the costliest task, steps in one numba loop (compiled on first use, about
-  1.5 s), operation for operation the numpy array step (kept as its tested reference):
-  the same bits, 1.5 to 3 times faster at 1000 copies, where the time is in the same libm
-  ``pow``/``sin``/``cos`` calls, and some 90 times faster at 10 copies, where numpy's
-  per-call overhead was everything (the later rounds of a progressive evaluation).
+  Acrobot, the costliest task, and CartPole step in numba loops (compiled on first use,
+  about 1.5 s), operation for operation their numpy array steps (kept as the tested
+  references): the same bits; at 1000 copies 1.5 to 3 times faster (Acrobot's time is in
+  the same libm ``pow``/``sin``/``cos`` calls), at 10 copies 5 (CartPole) to 90 (Acrobot)
+  times, where numpy's per-call overhead was everything (the later rounds of a
+  progressive evaluation). The other three tasks are cheap enough in numpy.
 - ``"torch"``, differentiable and device-agnostic: the same equations in one torch dtype
   (float32 by default, float64 on request), written functionally (no in-place update of
   anything autograd may need), so gradients flow from observations and rewards back to
