@@ -71,6 +71,15 @@ _PAPER_OVERRIDES: dict[str, dict[str, Any]] = {
     # those of full runs -94.6, -84.7, -87.2 (training fitness -65, the paper's -65.2):
     # with rewards < 0, one lucky first episode decides too much.
     "acrobot": {"progressive": False},
+    # Raw observations: LunarLander's bounds (+-10 for the velocities, +-2 pi for the
+    # angle) are far wider than its values, so scaling them to [-1, 1] shrinks most
+    # inputs to ~0.1. Seeds 0-2 (population 200, 50 generations, progressive): training
+    # fitness 184.4, 47.3, 49.4 raw against 26.9, 42.8, 3.2 scaled (the paper: 86.69 +-
+    # 18.28). On 100 unseen starts both are poor (-109, -315, -94 raw; -98, -304, -275).
+    "lunar_lander": {"scale_observations": False},
+    # The same observations; seeds 0-2: 45.5, 276.1, 37.7 raw against 21.0, 14.6, 3.8
+    # scaled (unseen -220, 225, -199 raw; -138, -153, -157 scaled).
+    "lunar_lander_continuous": {"scale_observations": False},
 }
 
 

@@ -985,9 +985,10 @@ def make_problem(
     progressive: Any = None,
     threshold: Any = None,
     device: Any = None,
+    scale_observations: Any = None,
 ) -> UAVProblem:
     """The registry's builder: the run settings ``torchagent run`` passes (scenarios,
-    progressive, threshold, device) do not apply to these fixed scenarios and are
-    ignored."""
-    del scenarios, progressive, threshold, device
+    progressive, threshold, device, scale_observations) do not apply to these fixed
+    scenarios and scaled inputs (UAV.md) and are ignored."""
+    del scenarios, progressive, threshold, device, scale_observations
     return UAVProblem(objective)

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from torchagent.checkpoint import load_checkpoint
@@ -220,6 +221,30 @@ def test_eval_of_a_uav_run_tests_the_unseen_angles(tmp_path: Path) -> None:
     png = tmp_path / "elsewhere" / "fig.png"
     assert cli("eval", run_dir, "--png", png).returncode == 0
     assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_observation_scaling_is_part_of_the_run_directory(tmp_path: Path) -> None:
+    """``scale_observations`` is written to config.toml, so resume and eval build the
+    problem the champion was evolved on; a config.toml from before the setting means
+    scaled observations; lunar_lander defaults to raw ones."""
+    from problems import registry
+    from torchagent.cli import _make_problem, _read_run
+
+    assert registry.get("lunar_lander").config["scale_observations"] is False
+    run_dir = tmp_path / "cp"
+    args = ("--generations", "1", "--pop-size", "8", "--scenarios", "1", "--quiet")
+    out = cli("run", "cartpole", *args, "--set", "scale_observations=false", "--run-dir", run_dir)
+    assert out.returncode == 0, out.stderr
+    assert "scale_observations = false" in (run_dir / "config.toml").read_text()
+    spec, config, _ = _read_run(run_dir)
+    problem = _make_problem(spec, config)
+    x = np.array([[1.0, -2.0, 0.1, 3.0]])
+    assert problem.observations(x).tolist() == x.tolist()  # raw
+    old = run_dir / "config.toml"
+    old.write_text(old.read_text().replace("scale_observations = false\n", ""))
+    spec, config, _ = _read_run(run_dir)
+    assert config.scale_observations is True
+    assert problem.observations(x).tolist() != _make_problem(spec, config).observations(x).tolist()
 
 
 def test_fresh_seeds_never_repeat_training_seeds() -> None:

@@ -52,6 +52,16 @@ def test_observation_scaler_maps_finite_bounds_to_unit_interval() -> None:
         ObservationScaler(spaces.Discrete(4))
 
 
+def test_observation_scaler_can_pass_observations_raw() -> None:
+    space = spaces.Box(np.array([-1.2, -np.inf], np.float32), np.array([0.6, np.inf], np.float32))
+    raw = ObservationScaler(space, scale=False)
+    x = np.array([[-1.2, 5.0], [0.3, -3.0]], dtype=np.float32)
+    out = raw(x)
+    assert out.dtype == np.float64 and out.tolist() == x.astype(np.float64).tolist()
+    problem = make_problem("CartPole-v1", scale_observations=False)
+    assert problem.observations(x[:, [0, 1, 0, 1]]).tolist() == x[:, [0, 1, 0, 1]].tolist()
+
+
 def test_progressive_fitness_counts_skipped_scenarios_at_most_the_worst_score() -> None:
     rewards = np.array([[10.0, 20.0, 0.0], [-50.0, -10.0, 0.0], [30.0, 0.0, 0.0]])
     played = np.array([[True, True, False], [True, True, False], [True, False, False]])

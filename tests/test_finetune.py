@@ -39,9 +39,12 @@ def reference_sequence_mse(genome: Genome, inputs: np.ndarray, targets: np.ndarr
     return total / targets.size
 
 
-def numpy_return(genome: Genome, env_id: str, seeds: list[int], horizon: int) -> float:
+def numpy_return(
+    genome: Genome, env_id: str, seeds: list[int], horizon: int, scale: bool = True
+) -> float:
     """Mean return over ``seeds`` on the numpy (Gymnasium-exact, float32) backend, with the
-    reference network and the affine maps written out by hand."""
+    reference network and the affine maps written out by hand (``scale=False``: raw
+    observations)."""
     env = make_batched(env_id, len(seeds))
     low = env.observation_space.low.astype(np.float64)
     high = env.observation_space.high.astype(np.float64)
@@ -52,7 +55,9 @@ def numpy_return(genome: Genome, env_id: str, seeds: list[int], horizon: int) ->
     total = np.zeros(len(seeds))
     alive = np.ones(len(seeds), dtype=bool)
     for _ in range(horizon):
-        x = 2.0 * (obs.astype(np.float64) - low) / (high - low) - 1.0
+        x = obs.astype(np.float64)
+        if scale:
+            x = 2.0 * (x - low) / (high - low) - 1.0
         y = np.array([net.step(row) for net, row in zip(nets, x.tolist(), strict=True)])
         obs, reward, terminated, truncated = env.step(a_low + y * (a_high - a_low))
         total += np.where(alive, reward, 0.0)
@@ -289,6 +294,7 @@ def test_finetune_control_mountain_car_never_ends_worse() -> None:
     assert after > before  # the action cost shrinks; the goal is out of reach
 
 
+@pytest.mark.parametrize("scale", [True, False])
 @pytest.mark.parametrize(
     ("env_id", "w"),
     [
@@ -298,7 +304,7 @@ def test_finetune_control_mountain_car_never_ends_worse() -> None:
     ],
 )
 def test_control_maps_observations_and_actions_as_evolution_does(
-    env_id: str, w: list[float]
+    env_id: str, w: list[float], scale: bool
 ) -> None:
     # Every input feeds the output directly, so a wrong observation scale or action map
     # shows in the return at once.
@@ -309,8 +315,16 @@ def test_control_maps_observations_and_actions_as_evolution_does(
     genome = Genome.build(n_in, 1, nodes, edges).validate()
     seeds = [11, 12, 13]
     # Past Pendulum's 200-step time limit, or the goal, an episode stops counting.
-    res = finetune_control(genome, env_id, seeds=seeds, horizon=210, steps=1, lr=1e-3)
-    assert res.returns[0] == pytest.approx(numpy_return(genome, env_id, seeds, 210), rel=1e-6)
+    res = finetune_control(
+        genome, env_id, seeds=seeds, horizon=210, steps=1, lr=1e-3, scale_observations=scale
+    )
+    expected = numpy_return(genome, env_id, seeds, 210, scale)
+    # float64 torch dynamics against Gymnasium's float32 arithmetic; raw MountainCar inputs
+    # (weight 20 on a velocity of ~0.07) saturate less and show more of it (1.0e-6).
+    assert res.returns[0] == pytest.approx(expected, rel=1e-6 if scale else 1e-5)
+    if scale:  # the two conventions give different returns: the switch is not ignored
+        raw = numpy_return(genome, env_id, seeds, 210, scale=False)
+        assert abs(raw - expected) > 1e-3
 
 
 def test_a_diverging_run_keeps_the_start(evolved: tuple[Regression, Genome]) -> None:

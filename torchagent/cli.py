@@ -195,6 +195,7 @@ def _make_problem(spec: Any, config: AgentConfig, device: str | None = None) -> 
             scenarios=config.scenarios,
             progressive=config.progressive,
             threshold=config.progress_threshold,
+            scale_observations=config.scale_observations,
             **extra,
         )
     except (ValueError, RuntimeError) as err:  # torch.device raises RuntimeError

@@ -133,6 +133,11 @@ class AgentConfig:
     progress_threshold: float = 0.8
     """The fraction of the best reward F*_j a genome must reach to go on (Eq. 13); its
     inverse (1.25) applies when F*_j < 0; in (0, 1]."""
+    scale_observations: bool = True
+    """Map each observation dimension with finite bounds to [-1, 1] before the network
+    (``2 (x - low) / (high - low) - 1``); False feeds the raw observations (better where
+    the bounds are far wider than the values, as LunarLander's). Part of the champion's
+    input convention: exports and fine-tuning take observations the same way."""
 
     # ----------------------------------------------------------------- checking
     def __post_init__(self) -> None:

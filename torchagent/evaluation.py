@@ -106,18 +106,19 @@ class ActionMap:
 
 class ObservationScaler:
     """Observations to [-1, 1]: ``2 (x - low) / (high - low) - 1`` on each dimension with
-    finite bounds; dimensions with an infinite bound are passed unchanged.
+    finite bounds; dimensions with an infinite bound are passed unchanged. With
+    ``scale=False`` every dimension is passed unchanged (as float64).
 
     Raises:
         ValueError: a space that is not a 1-D Box.
     """
 
-    def __init__(self, space: spaces.Space[Any]) -> None:
+    def __init__(self, space: spaces.Space[Any], scale: bool = True) -> None:
         if not isinstance(space, spaces.Box) or len(space.shape) != 1:
             raise ValueError(f"the observation space must be a 1-D Box, got {space}")
         low = np.asarray(space.low, dtype=np.float64)
         high = np.asarray(space.high, dtype=np.float64)
-        finite = np.isfinite(low) & np.isfinite(high) & (high > low)
+        finite = np.isfinite(low) & np.isfinite(high) & (high > low) & bool(scale)
         self.n_inputs = int(space.shape[0])
         self.scale = np.where(finite, 2.0 / np.where(finite, high - low, 1.0), 1.0)
         self.shift = np.where(finite, -low * self.scale - 1.0, 0.0)
@@ -380,6 +381,8 @@ class EpisodicProblem:
             ones, such as the Box2D tasks); off by default.
         compact: let :func:`rollout` stop computing genomes whose episodes have all
             ended (the same fitnesses, less work; off only to measure the difference).
+        scale_observations: map bounded observations to [-1, 1]
+            (:class:`ObservationScaler`); False feeds them raw.
 
     Raises:
         ValueError: bad spaces or settings.
@@ -402,6 +405,7 @@ class EpisodicProblem:
         name: str = "episodic",
         progress: bool = False,
         compact: bool = True,
+        scale_observations: bool = True,
     ) -> None:
         if scenarios < 1:
             raise ValueError(f"scenarios must be >= 1, got {scenarios}")
@@ -409,7 +413,7 @@ class EpisodicProblem:
             raise ValueError(f"threshold must be in (0, 1], got {threshold}")
         self.make_env = make_env
         self.actions = ActionMap(action_space)
-        self.observations = ObservationScaler(observation_space)
+        self.observations = ObservationScaler(observation_space, scale_observations)
         self.n_inputs = self.observations.n_inputs
         self.n_outputs = self.actions.n_outputs
         self.scenarios = scenarios

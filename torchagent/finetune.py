@@ -331,6 +331,7 @@ def finetune_control(
     optimizer: OptimizerName = "adam",
     dtype: torch.dtype = torch.float64,
     device: torch.device | str | None = None,
+    scale_observations: bool = True,
 ) -> FinetuneResult:
     """Fine-tune a controller's weights by backpropagation through a differentiable
     environment.
@@ -361,6 +362,8 @@ def finetune_control(
         optimizer: ``"adam"`` or ``"sgd"``.
         dtype: floating dtype of the network and the dynamics.
         device: where they run.
+        scale_observations: as the run's ``AgentConfig.scale_observations`` (False:
+            raw observations, as such a champion was evolved with).
 
     Returns:
         The genome with the weights of the highest mean return seen (the start included)
@@ -400,7 +403,7 @@ def finetune_control(
             f"{env_id} has action space {env.action_space}, not a Box: no gradient flows "
             f"through a discrete action choice"
         )
-    obs_map = ObservationScaler(env.observation_space)
+    obs_map = ObservationScaler(env.observation_space, scale_observations)
     act_map = ActionMap(env.action_space)
     if (genome.n_inputs, genome.n_outputs) != (obs_map.n_inputs, act_map.n_outputs):
         raise ValueError(
