@@ -278,21 +278,10 @@ class _CartPole(_Physics):
     def np_step(
         self, state: F64, flag: Bools, action: npt.NDArray[Any]
     ) -> tuple[F64, Bools, F32, F64, Bools]:
-        kernel = _compiled(_cartpole_loop)
-        if kernel is None:
+        out = _run_compiled(_cartpole_loop, state, action, 4, self._kernel_constants)
+        if out is None:
             return self.np_step_arrays(state, flag, action)
-        n = state.shape[1]
-        new_state = np.empty((4, n))
-        obs = np.empty((n, 4), dtype=np.float32)
-        terminated = np.empty(n, dtype=np.bool_)
-        kernel(
-            np.ascontiguousarray(state),
-            np.ascontiguousarray(action, dtype=np.int64),
-            self._kernel_constants,
-            new_state,
-            obs,
-            terminated,
-        )
+        new_state, obs, terminated = out
         reward = np.where(terminated & flag, 0.0, 1.0)
         return new_state, flag | terminated, obs, reward, terminated
 
@@ -691,6 +680,24 @@ def _acrobot_loop(
         obs[j, 5] = y[3]
 
 
+def _run_compiled(
+    loop: Callable[..., None], state: F64, action: npt.NDArray[Any], obs_dim: int, *params: Any
+) -> tuple[F64, F32, Bools] | None:
+    """One step of every copy by a task's compiled ``loop(state, action, *params,
+    new_state, obs, terminated)``: ``(new_state, obs, terminated)``, or None without numba
+    (the caller then takes its numpy array step)."""
+    kernel = _compiled(loop)
+    if kernel is None:
+        return None
+    n = state.shape[1]
+    new_state = np.empty((state.shape[0], n))
+    obs = np.empty((n, obs_dim), dtype=np.float32)
+    terminated = np.empty(n, dtype=np.bool_)
+    state, action = np.ascontiguousarray(state), np.ascontiguousarray(action, dtype=np.int64)
+    kernel(state, action, *params, new_state, obs, terminated)
+    return new_state, obs, terminated
+
+
 @functools.cache
 def _compiled(loop: Callable[..., None]) -> Any:
     """A task's step loop compiled by numba on first use (fastmath off), or None without
@@ -762,23 +769,11 @@ class _Acrobot(_Physics):
     def np_step(
         self, state: F64, flag: Bools, action: npt.NDArray[Any]
     ) -> tuple[F64, Bools, F32, F64, Bools]:
-        kernel = _compiled(_acrobot_loop)
-        if kernel is None:
+        args = (self.torques, self._kernel_constants, 2.0)
+        out = _run_compiled(_acrobot_loop, state, action, 6, *args)
+        if out is None:
             return self.np_step_arrays(state, flag, action)
-        n = state.shape[1]
-        new_state = np.empty((4, n))
-        obs = np.empty((n, 6), dtype=np.float32)
-        terminated = np.empty(n, dtype=np.bool_)
-        kernel(
-            np.ascontiguousarray(state),
-            np.ascontiguousarray(action, dtype=np.int64),
-            self.torques,
-            self._kernel_constants,
-            2.0,
-            new_state,
-            obs,
-            terminated,
-        )
+        new_state, obs, terminated = out
         return new_state, flag, obs, np.where(terminated, 0.0, -1.0), terminated
 
     @functools.cached_property
