@@ -25,22 +25,22 @@ Two backends, chosen by measurement (``benchmarks/envs.py``: 1000 copies, one CP
 figures vary by about 2x with the machine's load, ratios less):
 
 - ``"numpy"``, the fast CPU one: 3 M (Acrobot) to 14-22 M (CartPole, MountainCar)
-  env-steps/s, 30 to 240 times one Gymnasium env. It reproduces Gymnasium's arithmetic bit for bit,
-  which takes some care because Gymnasium mixes precisions and calls scalar functions: a
-  numpy ``float64`` scalar ``x ** 2`` is libm ``pow``, not ``x * x`` (they differ in about
-  1 case in 1000, which Acrobot's chaos makes visible), hence ``np.float_power(x, 2.0)``;
-  a ``float32`` scalar ``u ** 2`` (Pendulum's torque cost) is ``powf``, reproduced as
+  env-steps/s, 30 to 240 times one Gymnasium env. It reproduces Gymnasium's arithmetic bit
+  for bit, which takes some care because Gymnasium mixes precisions and calls scalar
+  functions: a numpy ``float64`` scalar ``x ** 2`` is libm ``pow``, not ``x * x`` (they
+  differ in about 1 case in 1000, which Acrobot's chaos makes visible), hence libm ``pow``
+  in Acrobot; a ``float32`` scalar ``u ** 2`` (Pendulum's torque cost) is ``powf``, reproduced as
   ``u * u`` except for the few squares within 1 % of an ulp of a rounding midpoint, which
   are recomputed as numpy scalars; MountainCarContinuous computes its first step after a
   reset in float64 and every later one from its float32 state, mixing float32 and Python
   floats under NEP 50, followed operation by operation. So observations (float32), rewards
   (float64), ``terminated``, ``truncated`` and the float64 state equal Gymnasium's exactly.
-  Acrobot, the costliest task, and CartPole step in numba loops (compiled on first use,
-  about 1.5 s), operation for operation their numpy array steps (kept as the tested
-  references): the same bits; at 1000 copies 1.5 to 3 times faster (Acrobot's time is in
-  the same libm ``pow``/``sin``/``cos`` calls), at 10 copies 5 (CartPole) to 90 (Acrobot)
-  times, where numpy's per-call overhead was everything (the later rounds of a
-  progressive evaluation). The other three tasks are cheap enough in numpy.
+  Acrobot, the costliest task, and CartPole step in per-copy loops compiled by numba on
+  first use (about 1.5 s; run as plain Python without numba). Measured against the numpy
+  array steps they replaced (the same bits): at 1000 copies 1.5 to 3 times faster
+  (Acrobot's time is in the libm ``pow``/``sin``/``cos`` calls), at 10 copies 5 (CartPole)
+  to 90 (Acrobot) times, where numpy's per-call overhead was everything (the later rounds
+  of a progressive evaluation). The other three tasks are cheap enough in numpy.
 - ``"torch"``, differentiable and device-agnostic: the same equations in one torch dtype
   (float32 by default, float64 on request), written functionally (no in-place update of
   anything autograd may need), so gradients flow from observations and rewards back to
@@ -83,6 +83,7 @@ from gymnasium.envs.classic_control.pendulum import PendulumEnv
 from gymnasium.utils import seeding
 
 from problems._batch import check_seeds, keep_rows, mask_rows
+from torchagent._jit import jit
 
 __all__ = [
     "KNOWN_ENV_IDS",
@@ -126,23 +127,6 @@ def _scalar_f32_square(u: F32) -> F32:
     for i in np.flatnonzero(near):
         sq[i] = np.float32(u[i]) ** 2
     return sq
-
-
-def _np_wrap(x: F64, m: float, big_m: float) -> F64:
-    """Gymnasium's Acrobot ``wrap``: repeated shifts by ``big_m - m`` into ``[m, big_m]``."""
-    diff = big_m - m
-    finite = np.isfinite(x)  # Gymnasium's loop would never end on an infinity
-    while True:
-        over = (x > big_m) & finite
-        if not over.any():
-            break
-        x = np.where(over, x - diff, x)
-    while True:
-        under = (x < m) & finite
-        if not under.any():
-            break
-        x = np.where(under, x + diff, x)
-    return x
 
 
 def _torch_wrap(x: torch.Tensor, m: float, big_m: float) -> torch.Tensor:
@@ -223,8 +207,8 @@ def _cartpole_loop(
     obs: F32,
     terminated: Bools,
 ) -> None:
-    """CartPole's step for each copy in one compiled loop: :meth:`_CartPole.np_step_arrays`
-    operation for operation (Euler, Gymnasium's order), so the same bits."""
+    """CartPole's step for each copy: Gymnasium's Euler step operation for operation, in
+    its order (``np.square`` is ``x * x``), so the same bits."""
     force_mag, pml, total, gravity, length, four_thirds, masspole, tau, x_thr, th_thr = (
         c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9],
     )  # fmt: skip
@@ -278,16 +262,15 @@ class _CartPole(_Physics):
     def np_step(
         self, state: F64, flag: Bools, action: npt.NDArray[Any]
     ) -> tuple[F64, Bools, F32, F64, Bools]:
-        out = _run_compiled(_cartpole_loop, state, action, 4, self._kernel_constants)
-        if out is None:
-            return self.np_step_arrays(state, flag, action)
-        new_state, obs, terminated = out
+        new_state, obs, terminated = _run_loop(
+            _cartpole_loop, state, action, 4, self._kernel_constants
+        )
         reward = np.where(terminated & flag, 0.0, 1.0)
         return new_state, flag | terminated, obs, reward, terminated
 
     @functools.cached_property
     def _kernel_constants(self) -> F64:
-        """:meth:`np_step_arrays`'s constants for :func:`_cartpole_loop`."""
+        """The constants of :func:`_cartpole_loop`."""
         return np.array(
             [
                 self.force_mag,
@@ -302,37 +285,6 @@ class _CartPole(_Physics):
                 self.theta_threshold_radians,
             ]
         )
-
-    def np_step_arrays(
-        self, state: F64, flag: Bools, action: npt.NDArray[Any]
-    ) -> tuple[F64, Bools, F32, F64, Bools]:
-        """The step in numpy array operations: the reference for :func:`_cartpole_loop`,
-        and the step where numba is missing."""
-        x, x_dot, theta, theta_dot = state
-        force = np.where(action == 1, self.force_mag, -self.force_mag)
-        costheta = np.cos(theta)
-        sintheta = np.sin(theta)
-        temp = (force + self.polemass_length * np.square(theta_dot) * sintheta) / self.total_mass
-        thetaacc = (self.gravity * sintheta - costheta * temp) / (
-            self.length * (4.0 / 3.0 - self.masspole * np.square(costheta) / self.total_mass)
-        )
-        xacc = temp - self.polemass_length * thetaacc * costheta / self.total_mass
-        x = x + self.tau * x_dot
-        x_dot = x_dot + self.tau * xacc
-        theta = theta + self.tau * theta_dot
-        theta_dot = theta_dot + self.tau * thetaacc
-        new_state = np.stack((x, x_dot, theta, theta_dot))
-        terminated = (
-            (x < -self.x_threshold)
-            | (x > self.x_threshold)
-            | (theta < -self.theta_threshold_radians)
-            | (theta > self.theta_threshold_radians)
-        )
-        # steps_beyond_terminated: reward 1 on the first terminated step since reset, 0 on
-        # every later terminated one.
-        reward = np.where(terminated & flag, 0.0, 1.0)
-        obs = np.ascontiguousarray(new_state.T.astype(np.float32))
-        return new_state, flag | terminated, obs, reward, terminated
 
     def torch_step(
         self, state: torch.Tensor, flag: torch.Tensor, action: torch.Tensor
@@ -611,11 +563,13 @@ def _acrobot_loop(
     obs: F32,
     terminated: Bools,
 ) -> None:
-    """Acrobot's step for each copy, in one compiled loop: :meth:`_Acrobot.np_step_arrays`
-    operation for operation (the same order, the constants of
-    :attr:`_Acrobot._kernel_constants`, libm ``cos``/``sin``/``pow``), so the same bits.
-    ``two`` is 2.0 passed at run time: a literal exponent would let LLVM rewrite
-    ``pow(x, 2.0)`` as ``x * x``, which rounds differently in about 1 case in 1000."""
+    """Acrobot's step for each copy: Gymnasium's ``book`` ``_dsdt`` and ``rk4`` over one
+    ``dt``, then ``wrap`` and ``bound``, operation for operation in its order with the
+    constants of :attr:`_Acrobot._kernel_constants` and libm ``cos``/``sin``/``pow``, so
+    the same bits. Gymnasium squares numpy float64 scalars with ``x ** 2``, which is libm
+    ``pow``, not ``x * x`` (they differ in about 1 case in 1000, which the chaos makes
+    visible); ``two`` is that 2.0 passed at run time, since a literal exponent would let
+    LLVM rewrite ``pow(x, 2.0)`` as ``x * x``."""
     k_a, k_b, k_c, k_d, k_e, k_f, k_1, k_2, k_3, k_4, k_den = (
         c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10],
     )  # fmt: skip
@@ -680,33 +634,19 @@ def _acrobot_loop(
         obs[j, 5] = y[3]
 
 
-def _run_compiled(
+def _run_loop(
     loop: Callable[..., None], state: F64, action: npt.NDArray[Any], obs_dim: int, *params: Any
-) -> tuple[F64, F32, Bools] | None:
-    """One step of every copy by a task's compiled ``loop(state, action, *params,
-    new_state, obs, terminated)``: ``(new_state, obs, terminated)``, or None without numba
-    (the caller then takes its numpy array step)."""
-    kernel = _compiled(loop)
-    if kernel is None:
-        return None
+) -> tuple[F64, F32, Bools]:
+    """One step of every copy by a task's ``loop(state, action, *params, new_state, obs,
+    terminated)``, compiled (:func:`torchagent._jit.jit`; run as Python without numba):
+    ``(new_state, obs, terminated)``."""
     n = state.shape[1]
     new_state = np.empty((state.shape[0], n))
     obs = np.empty((n, obs_dim), dtype=np.float32)
     terminated = np.empty(n, dtype=np.bool_)
     state, action = np.ascontiguousarray(state), np.ascontiguousarray(action, dtype=np.int64)
-    kernel(state, action, *params, new_state, obs, terminated)
+    (jit(loop) or loop)(state, action, *params, new_state, obs, terminated)
     return new_state, obs, terminated
-
-
-@functools.cache
-def _compiled(loop: Callable[..., None]) -> Any:
-    """A task's step loop compiled by numba on first use (fastmath off), or None without
-    numba (the numpy array step then runs)."""
-    try:
-        import numba
-    except ImportError:  # pragma: no cover - numba is a dependency of torchagent
-        return None
-    return numba.njit(fastmath=False, cache=False, nogil=True)(loop)
 
 
 class _Acrobot(_Physics):
@@ -744,42 +684,18 @@ class _Acrobot(_Physics):
         cols = (np.cos(s[0]), np.sin(s[0]), np.cos(s[1]), np.sin(s[1]), s[2], s[3])
         return np.ascontiguousarray(np.stack(cols, 1), np.float32)
 
-    def _np_dsdt(self, s: tuple[F64, F64, F64, F64], a: F64) -> tuple[F64, F64, F64, F64]:
-        """Gymnasium's ``_dsdt`` (book), operation for operation; ``x ** 2`` of numpy
-        float64 scalars is libm ``pow``, hence ``np.float_power``."""
-        m1, m2, l1, lc1, lc2, i1, i2, g = self._constants()
-        theta1, theta2, dtheta1, dtheta2 = s
-        cos2 = np.cos(theta2)
-        sin2 = np.sin(theta2)
-        d1 = m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * cos2) + i1 + i2
-        d2 = m2 * (lc2**2 + l1 * lc2 * cos2) + i2
-        phi2 = m2 * lc2 * g * np.cos(theta1 + theta2 - _PI / 2.0)
-        phi1 = (
-            -m2 * l1 * lc2 * np.float_power(dtheta2, 2.0) * sin2
-            - 2 * m2 * l1 * lc2 * dtheta2 * dtheta1 * sin2
-            + (m1 * lc1 + m2 * l1) * g * np.cos(theta1 - _PI / 2)
-            + phi2
-        )
-        ddtheta2 = (
-            a + d2 / d1 * phi1 - m2 * l1 * lc2 * np.float_power(dtheta1, 2.0) * sin2 - phi2
-        ) / (m2 * lc2**2 + i2 - np.float_power(d2, 2.0) / d1)
-        ddtheta1 = -(d2 * ddtheta2 + phi1) / d1
-        return dtheta1, dtheta2, ddtheta1, ddtheta2
-
     def np_step(
         self, state: F64, flag: Bools, action: npt.NDArray[Any]
     ) -> tuple[F64, Bools, F32, F64, Bools]:
         args = (self.torques, self._kernel_constants, 2.0)
-        out = _run_compiled(_acrobot_loop, state, action, 6, *args)
-        if out is None:
-            return self.np_step_arrays(state, flag, action)
-        new_state, obs, terminated = out
+        new_state, obs, terminated = _run_loop(_acrobot_loop, state, action, 6, *args)
         return new_state, flag, obs, np.where(terminated, 0.0, -1.0), terminated
 
     @functools.cached_property
     def _kernel_constants(self) -> F64:
-        """The Python-float constants of :meth:`_np_dsdt` and :meth:`np_step_arrays`, each
-        computed by the same expression (so to the same bits) as there."""
+        """The Python-float constants of :func:`_acrobot_loop`, each computed by the
+        expression of Gymnasium's ``_dsdt`` and ``rk4`` it stands for (Python floats, left
+        to right), so to the same bits."""
         m1, m2, l1, lc1, lc2, i1, i2, g = self._constants()
         dt = self.dt - 0
         return np.array(
@@ -807,38 +723,6 @@ class _Acrobot(_Physics):
                 _PI,
             ]
         )
-
-    def np_step_arrays(
-        self, state: F64, flag: Bools, action: npt.NDArray[Any]
-    ) -> tuple[F64, Bools, F32, F64, Bools]:
-        """The step in numpy array operations: the reference for the numba loop
-        (:func:`_acrobot_loop`), and the step where numba is missing."""
-        a = self.torques[action]
-        y0 = (state[0], state[1], state[2], state[3])
-        dt = self.dt - 0  # Gymnasium's t[1] - t[0] with t = [0, dt]
-        dt2 = dt / 2.0
-
-        def shifted(k: tuple[F64, F64, F64, F64], h: float) -> tuple[F64, F64, F64, F64]:
-            return (y0[0] + h * k[0], y0[1] + h * k[1], y0[2] + h * k[2], y0[3] + h * k[3])
-
-        k1 = self._np_dsdt(y0, a)
-        k2 = self._np_dsdt(shifted(k1, dt2), a)
-        k3 = self._np_dsdt(shifted(k2, dt2), a)
-        k4 = self._np_dsdt(shifted(k3, dt), a)
-        ns = [
-            y + dt / 6.0 * (q1 + 2 * q2 + 2 * q3 + q4)
-            for y, q1, q2, q3, q4 in zip(y0, k1, k2, k3, k4, strict=True)
-        ]
-        theta1 = _np_wrap(ns[0], -_PI, _PI)
-        theta2 = _np_wrap(ns[1], -_PI, _PI)
-        dtheta1 = np.clip(ns[2], -self.max_vel_1, self.max_vel_1)
-        dtheta2 = np.clip(ns[3], -self.max_vel_2, self.max_vel_2)
-        new_state = np.stack((theta1, theta2, dtheta1, dtheta2))
-        terminated = -np.cos(theta1) - np.cos(theta2 + theta1) > 1.0
-        reward = np.where(terminated, 0.0, -1.0)
-        cols = (np.cos(theta1), np.sin(theta1), np.cos(theta2), np.sin(theta2), dtheta1, dtheta2)
-        obs = np.ascontiguousarray(np.stack(cols, 1), np.float32)
-        return new_state, flag, obs, reward, terminated
 
     def torch_reset_obs(self, state: torch.Tensor) -> torch.Tensor:
         theta1, theta2, dtheta1, dtheta2 = state.unbind(0)

@@ -476,30 +476,34 @@ def test_bad_keep_is_named_and_drops_nothing(backend: str, rows: Any, message: s
 
 
 @pytest.mark.parametrize("task", ["Acrobot-v1", "CartPole-v1"])
-def test_compiled_step_equals_the_array_step_bit_for_bit(task: str) -> None:
-    """The numba loop against the numpy array step on random states (for Acrobot wrapped
-    angles and clipped velocities), non-finite values and both flag values: the same bits
-    everywhere."""
+def test_compiled_step_equals_the_python_loop_bit_for_bit(
+    task: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The numba-compiled step against the same loop run as Python (libm ``cos``/``sin``/
+    ``pow`` on Python floats, as Gymnasium's scalars) on random states (for Acrobot wrapped
+    angles and clipped velocities), non-finite values and both flag values: compilation
+    must change no bit (no fast-math, no ``pow(x, 2.0)`` turned into ``x * x``)."""
     from problems import classic_control
 
     physics = classic_control._PHYSICS[task]()
     rng = np.random.default_rng(0)
-    n = 20_000
+    n = 3000
     if task == "Acrobot-v1":
-        assert classic_control._compiled(classic_control._acrobot_loop) is not None
         scales = [(-4, 4), (-4, 4), (-20, 20), (-40, 40)]
         n_actions = 3
     else:
-        assert classic_control._compiled(classic_control._cartpole_loop) is not None
         scales = [(-3, 3), (-4, 4), (-0.3, 0.3), (-4, 4)]
         n_actions = 2
     state = np.stack([rng.uniform(lo, hi, n) for lo, hi in scales])
-    state[:, :6] = np.array([np.nan, np.inf, -np.inf, 30.0, -50.0, 7.0])[None, :]
+    # No infinities: Python's math.cos raises on them where numba answers NaN (states
+    # stay finite anyway: resets are drawn, actions discrete and checked).
+    state[:, :4] = np.array([np.nan, 30.0, -50.0, 7.0])[None, :]
     action = rng.integers(0, n_actions, n)
     flag = rng.random(n) < 0.5
-    with np.errstate(invalid="ignore", over="ignore"):
-        expected = physics.np_step_arrays(state, flag, action)
-        got = physics.np_step(state, flag, action)
+    assert classic_control.jit(classic_control._acrobot_loop) is not None  # numba is here
+    got = physics.np_step(state, flag, action)
+    monkeypatch.setattr(classic_control, "jit", lambda fn: None)  # as without numba
+    expected = physics.np_step(state, flag, action)
     for name, ours, theirs in zip(
         ("state", "flag", "obs", "reward", "terminated"), got, expected, strict=True
     ):

@@ -332,7 +332,7 @@ def test_uncompiled_bookkeeping_gives_the_same_rollout(monkeypatch: pytest.Monke
         )
 
     compiled = play()
-    monkeypatch.setattr(evaluation, "_accounting", lambda: evaluation._account)
+    monkeypatch.setattr(evaluation, "jit", lambda fn: None)  # as without numba
     plain = play()
     np.testing.assert_array_equal(plain.returns, compiled.returns)
     np.testing.assert_array_equal(plain.steps, compiled.steps)

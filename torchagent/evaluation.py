@@ -20,7 +20,6 @@ no particular task.
 
 from __future__ import annotations
 
-import functools
 import logging
 import math
 from collections.abc import Callable, Sequence
@@ -31,6 +30,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
+from torchagent._jit import jit
 from torchagent.evolution import Evaluation
 from torchagent.genome import Genome
 from torchagent.nn.population import PopulationNet
@@ -194,7 +194,7 @@ def rollout(
     pos: np.ndarray | None = None  # where the net's rows sit in ``held``; None: all of them
     last: np.ndarray | None = None  # the last actions of every held row
     ended = False  # whether some episode ended at the last step (compaction looks then)
-    account = _accounting()
+    account = jit(_account) or _account  # compiled: one call, not a dozen numpy ops
     t = 0
     with torch.no_grad():
         while True:
@@ -232,18 +232,12 @@ def rollout(
                 act = last
             obs, reward, terminated, truncated = env.step(act)
             obs = np.asarray(obs, dtype=np.float64)
-            ended, bad_reward = account(
-                held,
-                alive,
-                steps,
-                returns,
-                np.asarray(reward, dtype=np.float64),
-                np.asarray(terminated, dtype=np.bool_),
-                np.asarray(truncated, dtype=np.bool_),
-            )
+            reward = np.asarray(reward, dtype=np.float64)
+            done = (np.asarray(terminated, np.bool_), np.asarray(truncated, np.bool_))
+            ended, bad_reward = account(held, alive, steps, returns, reward, *done)
             if bad_reward:  # rare: the step that gave it counts, its return is lost
                 bad = np.zeros(b, dtype=bool)
-                bad[held] = ~np.isfinite(np.asarray(reward, dtype=np.float64))
+                bad[held] = ~np.isfinite(reward)
                 bad &= alive
                 _fail(bad, failed, alive, returns, seeds, name, t, "reward")
                 ended = True
@@ -284,18 +278,6 @@ def _account(
             alive[r] = False
             ended = True
     return ended, bad
-
-
-@functools.cache
-def _accounting() -> Callable[..., tuple[bool, bool]]:
-    """:func:`_account` compiled by numba on first use (a dozen small numpy operations a
-    step before, a quarter of a 1000-row step), or the same function uncompiled without
-    numba."""
-    try:
-        import numba
-    except ImportError:  # pragma: no cover - numba is a dependency of torchagent
-        return _account
-    return numba.njit(cache=False, nogil=True)(_account)
 
 
 def _fail(
