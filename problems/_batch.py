@@ -10,6 +10,11 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+F64 = npt.NDArray[np.float64]
+F32 = npt.NDArray[np.float32]
+Bools = npt.NDArray[np.bool_]
+Ints = npt.NDArray[np.int64]
+
 
 def mask_rows(mask: Any, num_envs: int) -> npt.NDArray[np.intp]:
     """Indices of the copies a reset with ``mask`` touches (all when None).

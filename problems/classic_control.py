@@ -82,7 +82,7 @@ from gymnasium.envs.classic_control.mountain_car import MountainCarEnv
 from gymnasium.envs.classic_control.pendulum import PendulumEnv
 from gymnasium.utils import seeding
 
-from problems._batch import check_seeds, keep_rows, mask_rows
+from problems._batch import F32, F64, Bools, Ints, check_seeds, keep_rows, mask_rows
 from torchagent._jit import jit
 
 __all__ = [
@@ -92,10 +92,6 @@ __all__ = [
     "make_batched",
 ]
 
-F64 = npt.NDArray[np.float64]
-F32 = npt.NDArray[np.float32]
-Bools = npt.NDArray[np.bool_]
-Ints = npt.NDArray[np.int64]
 
 _PI = math.pi
 _F32_HALF_ULP_MARGIN = 0.49

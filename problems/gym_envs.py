@@ -91,7 +91,7 @@ import numpy.typing as npt
 from gymnasium import spaces
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
 
-from problems._batch import check_seeds, mask_rows
+from problems._batch import F64, Bools, check_seeds, mask_rows
 
 __all__ = [
     "PAPER_BENCHMARKS",
@@ -100,9 +100,6 @@ __all__ = [
     "make_vector",
 ]
 
-F64 = npt.NDArray[np.float64]
-Bools = npt.NDArray[np.bool_]
-Ints = npt.NDArray[np.int64]
 
 _BOX2D_ENTRY_POINT = "gymnasium.envs.box2d"
 _ASYNC_MIN_ENVS = 2

@@ -41,6 +41,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from torchagent._jit import jit
 from torchagent.evolution import Evaluation
 
 if TYPE_CHECKING:
@@ -523,9 +524,11 @@ def _min_on_segments(a: np.ndarray, b: np.ndarray, h: np.ndarray, g: np.ndarray)
     times faster), else the same arithmetic in numpy."""
     if a.size == 0:
         return np.empty(0)
-    kernel = _segments_kernel()
+    kernel = jit(_min_on_segments_loop)
     if kernel is not None:
-        return np.asarray(kernel(a, b, h, g))
+        out = np.empty(a.size)
+        kernel(a, b, h, g, out)
+        return out
     return _min_on_segments_numpy(a, b, h, g)
 
 
@@ -543,43 +546,24 @@ def _min_on_segments_numpy(
     return np.sqrt(np.min(ex * ex + ey * ey, axis=1))
 
 
-_KERNEL: list[Any] = []
-
-
-def _segments_kernel() -> Any:
-    """The numba version of :func:`_min_on_segments_numpy`, compiled on first use; None
-    without numba."""
-    if not _KERNEL:
-        from torchagent.nn.population import numba_available
-
-        if not numba_available():
-            _KERNEL.append(None)
-        else:
-            import numba
-
-            @numba.njit(cache=False, nogil=True)
-            def kernel(
-                a: np.ndarray, b: np.ndarray, h: np.ndarray, g: np.ndarray
-            ) -> np.ndarray:  # pragma: no cover - compiled
-                out = np.empty(a.size)
-                for i in range(a.size):
-                    best = np.inf
-                    x0, y0 = a[i] * h[0], b[i] * g[0]
-                    for k in range(h.size - 1):
-                        x1, y1 = a[i] * h[k + 1], b[i] * g[k + 1]
-                        dx, dy = x1 - x0, y1 - y0
-                        dd = dx * dx + dy * dy
-                        s = 0.0
-                        if dd > 0.0:
-                            s = min(max(-(x0 * dx + y0 * dy) / dd, 0.0), 1.0)
-                        ex, ey = x0 + s * dx, y0 + s * dy
-                        best = min(best, ex * ex + ey * ey)
-                        x0, y0 = x1, y1
-                    out[i] = np.sqrt(best)
-                return out
-
-            _KERNEL.append(kernel)
-    return _KERNEL[0]
+def _min_on_segments_loop(
+    a: np.ndarray, b: np.ndarray, h: np.ndarray, g: np.ndarray, out: np.ndarray
+) -> None:
+    """:func:`_min_on_segments_numpy` as one loop per row, for numba (written into ``out``)."""
+    for i in range(a.size):
+        best = np.inf
+        x0, y0 = a[i] * h[0], b[i] * g[0]
+        for k in range(h.size - 1):
+            x1, y1 = a[i] * h[k + 1], b[i] * g[k + 1]
+            dx, dy = x1 - x0, y1 - y0
+            dd = dx * dx + dy * dy
+            s = 0.0
+            if dd > 0.0:
+                s = min(max(-(x0 * dx + y0 * dy) / dd, 0.0), 1.0)
+            ex, ey = x0 + s * dx, y0 + s * dy
+            best = min(best, ex * ex + ey * ey)
+            x0, y0 = x1, y1
+        out[i] = np.sqrt(best)
 
 
 def min_separation(

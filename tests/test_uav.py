@@ -356,3 +356,17 @@ def test_bad_policy_outputs() -> None:
 def test_bad_inputs_raise(call: Callable[[], object]) -> None:
     with pytest.raises(ValueError):
         call()
+
+
+def test_compiled_segment_distance_equals_the_numpy_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The success test's polyline distance: the numba loop and its numpy twin (the path
+    without numba) agree on random profiles, degenerate (zero-length) segments included."""
+    rng = np.random.default_rng(4)
+    a, b = rng.normal(0, 5, 400), rng.normal(0, 5, 400)
+    a[:3] = 0.0  # every segment of these rows has zero length in x
+    b[:3] = 0.0
+    h, g = uav._profiles(64)[0], uav._profiles(64)[2]
+    compiled = uav._min_on_segments(a, b, h, g)
+    monkeypatch.setattr(uav, "jit", lambda fn: None)
+    np.testing.assert_allclose(compiled, uav._min_on_segments(a, b, h, g), rtol=1e-12, atol=0)
+    assert compiled[:3].tolist() == [0.0, 0.0, 0.0]
