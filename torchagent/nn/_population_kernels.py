@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager, nullcontext
 from typing import Any
 
 import numba
@@ -250,13 +250,17 @@ def max_threads() -> int:
     return int(vars(numba.config)["NUMBA_NUM_THREADS"])
 
 
-@contextmanager
-def thread_count(threads: int | None) -> Iterator[None]:
+def thread_count(threads: int | None) -> AbstractContextManager[None]:
     """Run the parallel kernels of this block on ``threads`` threads (numba's setting is
-    per calling thread and restored afterwards); None or 1 leaves it alone."""
+    per calling thread and restored afterwards); None or 1 leaves it alone, at the cost of
+    a ``nullcontext`` (this wraps every step of a rollout)."""
     if threads is None or threads == 1:
-        yield
-        return
+        return nullcontext()
+    return _threads(threads)
+
+
+@contextmanager
+def _threads(threads: int) -> Iterator[None]:
     before = numba.get_num_threads()
     numba.set_num_threads(threads)
     try:

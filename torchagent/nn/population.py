@@ -531,7 +531,7 @@ class PopulationNet(nn.Module):
                 f"threads={threads} exceeds numba's maximum of {kernels.max_threads()} "
                 f"(NUMBA_NUM_THREADS)"
             )
-        self._all: np.ndarray | None = None  # arange(n_genomes), made on first use
+        self._all = np.arange(self.n_genomes, dtype=np.int64)  # the kernel's "every genome"
         # A numpy view of ``weight`` (key: storage, dtype, size); in-place updates show.
         self._np_weight: tuple[tuple[int, torch.dtype, int], np.ndarray] | None = None
         self._lanes = (
@@ -750,16 +750,12 @@ class PopulationNet(nn.Module):
             if obs.device.type != "cpu":
                 raise ValueError(f"the numba backend runs on the CPU; obs is on {obs.device}")
             obs = obs.detach().numpy()
-        if w is self.weight:  # the usual case: one numpy view of the parameter, kept
+        if w is self.weight and w.is_contiguous():  # the usual case: one kept numpy view
             key = (w.data_ptr(), w.dtype, w.numel())
             if self._np_weight is None or self._np_weight[0] != key:
-                view = w.detach().numpy()
-                if not view.flags.c_contiguous:  # a copy would miss in-place updates
-                    view = np.ascontiguousarray(view)
-                    key = (-1, w.dtype, -1)  # never matches: copied again next call
-                self._np_weight = (key, view)
+                self._np_weight = (key, w.detach().numpy())
             weight = self._np_weight[1]
-        else:
+        else:  # a copy, made at every call (a kept one would miss in-place updates)
             weight = np.ascontiguousarray(w.detach().numpy())
         dt = weight.dtype
         if self._np_vals.dtype != dt:
@@ -767,12 +763,7 @@ class PopulationNet(nn.Module):
             self._alloc_numba_state(dt)
         x = np.ascontiguousarray(obs, dtype=dt)
         out = np.empty((x.shape[0], self.n_outputs), dt)
-        if active is None:
-            if self._all is None:
-                self._all = np.arange(self.n_genomes, dtype=np.int64)
-            genomes = self._all
-        else:
-            genomes = active
+        genomes = self._all if active is None else active
         p = self._program
         t = dt.type
         structure = (p.node_ptr, p.node_slot, p.node_act, p.node_mem, p.edge_ptr, p.edge_src)
@@ -781,11 +772,8 @@ class PopulationNet(nn.Module):
         lanes = self._lanes > 1
         kernel = kernels.kernel(lanes=lanes, parallel=self.threads != 1)
         extra = (self.envs_per_genome,) if lanes else ()
-        if self.threads is None or self.threads == 1:
+        with kernels.thread_count(self.threads):
             kernel(x, out, *state, *structure, weight, genomes, *extra, *consts)
-        else:
-            with kernels.thread_count(self.threads):
-                kernel(x, out, *state, *structure, weight, genomes, *extra, *consts)
         if active is None:
             self._np_fresh[:] = 0
         else:
