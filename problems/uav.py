@@ -858,13 +858,10 @@ class UAVProblem:
         Returns:
             The table's lines.
         """
-        genomes = [("AGENT champion", champion)]
-        if initial is not None:
-            genomes.append(("best initial genome", initial))
-        rows = [
-            (name, self.ranges([g])[0], self.ranges([g], TEST_ANGLES)[0], "-")
-            for name, g in genomes
-        ]
+        names = ["AGENT champion", "best initial genome"][: 1 if initial is None else 2]
+        genomes = [champion] if initial is None else [champion, initial]
+        train, test = self.ranges(genomes), self.ranges(genomes, TEST_ANGLES)
+        rows = [(name, train[i], test[i], "-") for i, name in enumerate(names)]
         c = self.constants
         references: list[tuple[str, Policy]] = [
             (
