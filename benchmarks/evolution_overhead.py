@@ -21,8 +21,9 @@ import time
 from collections.abc import Sequence
 
 from torchagent.config import AgentConfig
-from torchagent.evolution import Agent, Evaluation
+from torchagent.evolution import Agent
 from torchagent.genome import Genome
+from torchagent.problem import Evaluation
 
 TARGETS = {200: 0.020, 2000: 0.5, 10000: 5.0}
 

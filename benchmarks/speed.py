@@ -46,10 +46,11 @@ from problems.classic_control import KNOWN_ENV_IDS  # noqa: E402
 from problems.control import make_problem  # noqa: E402
 from torchagent.config import AgentConfig  # noqa: E402
 from torchagent.evaluation import EpisodicProblem, Rollout  # noqa: E402
-from torchagent.evolution import Agent, EvolutionState  # noqa: E402
+from torchagent.evolution import Agent  # noqa: E402
 from torchagent.genome import Genome  # noqa: E402
 from torchagent.nn.population import warm_up_numba  # noqa: E402
 from torchagent.reference import ReferenceNetwork  # noqa: E402
+from torchagent.state import EvolutionState  # noqa: E402
 
 
 class OneGenomeAtATime(EpisodicProblem):

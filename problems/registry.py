@@ -11,7 +11,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from torchagent.evolution import Problem
+from torchagent.problem import Problem
 
 
 @dataclass(frozen=True)

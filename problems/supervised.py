@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from torchagent.evolution import Evaluation
 from torchagent.genome import Genome
+from torchagent.problem import Evaluation
 from torchagent.reference import ReferenceNetwork
 
 XOR_INPUTS = ((0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0))

@@ -42,7 +42,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from torchagent._jit import jit
-from torchagent.evolution import Evaluation
+from torchagent.problem import Evaluation
 
 if TYPE_CHECKING:
     from torchagent.genome import Genome

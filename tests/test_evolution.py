@@ -17,8 +17,9 @@ import pytest
 from problems.supervised import XOR, xor_solved
 from torchagent.checkpoint import load_checkpoint, save_checkpoint, state_to_data
 from torchagent.config import CONTROLLED_RATES, AgentConfig
-from torchagent.evolution import Agent, Evaluation
+from torchagent.evolution import Agent
 from torchagent.genome import Genome
+from torchagent.problem import Evaluation
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -2,13 +2,15 @@
 network topologies) in PyTorch."""
 
 from torchagent.config import AgentConfig
-from torchagent.evolution import Agent, Evaluation, EvolutionState, Problem, RunResult
+from torchagent.evolution import Agent, RunResult
 from torchagent.export import export_torchscript
 from torchagent.genome import FORMAT, Activation, EdgeGene, Genome, NodeGene
 from torchagent.innovation import InnovationRegistry
 from torchagent.logging import ConsoleLogger, TensorBoardLogger
 from torchagent.nn import GenomeModule, compile_genome
+from torchagent.problem import Evaluation, Problem
 from torchagent.reference import ReferenceNetwork
+from torchagent.state import EvolutionState
 
 __all__ = [
     "FORMAT",

@@ -1,4 +1,4 @@
-"""Checkpoints: an :class:`~torchagent.evolution.EvolutionState` as plain data.
+"""Checkpoints: an :class:`~torchagent.state.EvolutionState` as plain data.
 
 The file is a ``torch.save`` of dicts, lists, strings and numbers only (genomes in the
 DESIGN.md genome format, the RNG as its bit-generator state), loaded back with
@@ -17,11 +17,16 @@ import numpy as np
 import torch
 
 from torchagent.config import AgentConfig
-from torchagent.evolution import EvolutionState
 from torchagent.genome import Genome, atomic_write
 from torchagent.innovation import InnovationRegistry
+from torchagent.state import EvolutionState
 
-FORMAT = "torchagent.checkpoint/1"
+FORMAT = "torchagent.checkpoint/2"
+_FORMAT_1 = "torchagent.checkpoint/1"
+"""Before the seed genome, the new-evaluated count and the timings were run state; a
+checkpoint of this format loads with those empty (exact for runs without a seed genome
+saved at a generation's end, as the CLI saves them)."""
+_ADDED_IN_2: dict[str, Any] = {"seed_genome": None, "new_evaluated": 0, "timings": {}}
 
 _PLAIN_FIELDS = (
     "n_inputs",
@@ -44,6 +49,8 @@ _PLAIN_FIELDS = (
     "episodes",
     "env_steps",
     "problem_state",
+    "new_evaluated",
+    "timings",
 )
 
 
@@ -54,6 +61,7 @@ def state_to_data(state: EvolutionState) -> dict[str, Any]:
         data[name] = getattr(state, name)
     data["genomes"] = [g.to_dict() for g in state.genomes]
     data["champion"] = None if state.champion is None else state.champion.to_dict()
+    data["seed_genome"] = None if state.seed_genome is None else state.seed_genome.to_dict()
     data["registry"] = state.registry.to_state()
     data["rng"] = state.rng.bit_generator.state
     return data
@@ -68,7 +76,9 @@ def state_from_data(data: Any) -> EvolutionState:
     if not isinstance(data, dict):
         raise ValueError("not a torchagent checkpoint (expected a dict of plain data)")
     fmt = data.get("format")
-    if fmt != FORMAT:
+    if fmt == _FORMAT_1:
+        data = {**_ADDED_IN_2, **data}
+    elif fmt != FORMAT:
         raise ValueError(f"unsupported checkpoint format {fmt!r}; expected {FORMAT!r}")
     try:
         rng = np.random.default_rng(0)  # replaced by the saved state just below
@@ -85,6 +95,8 @@ def state_from_data(data: Any) -> EvolutionState:
         state.genomes = [Genome.from_dict(g) for g in data["genomes"]]
         champion = data["champion"]
         state.champion = None if champion is None else Genome.from_dict(champion)
+        seed_genome = data["seed_genome"]
+        state.seed_genome = None if seed_genome is None else Genome.from_dict(seed_genome)
     except KeyError as err:
         raise ValueError(f"checkpoint is missing the field {err.args[0]!r}") from None
     except (TypeError, AttributeError) as err:

@@ -22,42 +22,18 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Literal, Protocol
+from typing import Any, Literal
 
 import numpy as np
 import torch
 from gymnasium import spaces
 
 from torchagent._jit import jit
-from torchagent.evolution import Evaluation
 from torchagent.genome import Genome
 from torchagent.nn.population import PopulationNet
-
-
-class BatchedEnv(Protocol):
-    """``num_envs`` copies of one task stepped together, without auto-reset.
-
-    Optionally also ``keep(rows)``: drop every copy but ``rows`` (strictly increasing
-    indices), the kept ones going on where they were, ``num_envs`` becoming ``len(rows)``;
-    :func:`rollout` then steps only the copies whose genome still has a live episode.
-    """
-
-    num_envs: int
-    observation_space: spaces.Space[Any]
-    action_space: spaces.Space[Any]
-
-    def reset(self, seed: Sequence[int] | None = None, mask: Any = None) -> Any:
-        """Observations ``(num_envs, obs_dim)`` after resetting copy ``i`` with ``seed[i]``."""
-        ...
-
-    def step(self, actions: Any) -> tuple[Any, Any, Any, Any]:
-        """``(obs, reward, terminated, truncated)``, each of leading size ``num_envs``."""
-        ...
-
-
-EnvFactory = Callable[[int], BatchedEnv]
+from torchagent.problem import BatchedEnv, EnvFactory, Evaluation
 
 logger = logging.getLogger("torchagent.evaluation")
 

@@ -21,133 +21,22 @@ import math
 import os
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 
-from torchagent import adaptation, complexity, selection, speciation
+from torchagent import adaptation, checkpoint, complexity, selection, speciation
 from torchagent.config import AgentConfig
 from torchagent.genome import Genome
 from torchagent.innovation import InnovationRegistry
 from torchagent.operators import MutationRates, crossover, initial_population, mutate
+from torchagent.problem import Evaluation, FitnessFn, Problem
+from torchagent.state import EvolutionState, fitness_of
 
-Phase = Literal["init", "stage1", "stage2"]
 Stats = dict[str, Any]
 Callback = Callable[["Agent", Stats], None]
-
-
-@dataclass
-class Evaluation:
-    """What a problem returns for a batch of genomes: one fitness per genome (higher is
-    better) and what it cost."""
-
-    fitness: Sequence[float]
-    episodes: int = 0
-    env_steps: int = 0
-
-
-@runtime_checkable
-class Problem(Protocol):
-    """A task AGENT can evolve networks for (the full protocol lives in evaluation.py)."""
-
-    n_inputs: int
-    n_outputs: int
-
-    def evaluate(
-        self, genomes: Sequence[Genome], rng: np.random.Generator, state: dict[str, Any]
-    ) -> Evaluation:
-        """Fitness of each genome.
-
-        Args:
-            genomes: the genomes to evaluate.
-            rng: the run's generator, for any randomness (e.g. drawing scenario seeds).
-            state: the problem's own plain-data state for this run (scenario seeds, best
-                scores so far), kept in the EvolutionState and so in every checkpoint; the
-                problem may read and update it in place.
-        """
-        ...
-
-
-FitnessFn = Callable[[Sequence[Genome]], Sequence[float] | Evaluation]
-
-
-@dataclass
-class EvolutionState:
-    """Everything that evolves, as plain values (checkpointed by checkpoint.py).
-
-    Attributes:
-        config: the hyperparameters of the run.
-        n_inputs, n_outputs: network sizes.
-        generation: completed generations (0 once the initial population is evaluated).
-        phase: the step the next ``ask()`` performs (or is waiting on).
-        awaiting: True between the reproduction of a phase and its ``tell()``.
-        genomes: the population, each carrying its fitness once evaluated.
-        niche: niche index of every genome; anchor_vectors: the count vector of every
-            niche's anchor (stage 2 places its children in the nearest niche).
-        elite: which genomes are this generation's elites (never replaced in stage 2).
-        rates: the controlled mutation rates (Eq. 11), keyed by config.CONTROLLED_RATES.
-        tournament_ratio: N_W / N_T as the controller of Eq. 9 sets it; n_t, n_w: the
-            integer pair realising it.
-        d0: the initial diversity D_0 (Eq. 7); diversity: the last D_t.
-        best_history, mean_history: f_be and f_av of every generation (Eq. 10).
-        champion: the best genome found so far.
-        registry: the run's innovation numbers.
-        rng: the run's generator; every random draw goes through it.
-        evaluations, episodes, env_steps: cost counters.
-        problem_state: opaque plain data a stateful problem keeps across generations.
-    """
-
-    config: AgentConfig
-    n_inputs: int
-    n_outputs: int
-    registry: InnovationRegistry
-    rng: np.random.Generator
-    generation: int = 0
-    phase: Phase = "init"
-    awaiting: bool = False
-    genomes: list[Genome] = field(default_factory=list)
-    niche: list[int] = field(default_factory=list)
-    anchor_vectors: list[list[int]] = field(default_factory=list)
-    elite: list[bool] = field(default_factory=list)
-    rates: dict[str, float] = field(default_factory=dict)
-    tournament_ratio: float = 0.0
-    n_t: int = 0
-    n_w: int = 0
-    d0: float = 0.0
-    diversity: float = 0.0
-    best_history: list[float] = field(default_factory=list)
-    mean_history: list[float] = field(default_factory=list)
-    champion: Genome | None = None
-    evaluations: int = 0
-    episodes: int = 0
-    env_steps: int = 0
-    problem_state: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def fitness(self) -> np.ndarray:
-        """Fitness of every genome (-inf where not yet evaluated or failed)."""
-        return np.array([_fitness(g) for g in self.genomes], dtype=np.float64)
-
-    def mutation_rates(self) -> MutationRates:
-        """The per-element rates the operators use, removals at removal_factor x additions."""
-        r, c = self.rates, self.config
-        removal = c.removal_factor if c.pruning else 0.0
-        return MutationRates(
-            weight=r["weight"],
-            add_edge=r["add_edge"],
-            add_node=r["add_node"],
-            remove_edge=removal * r["add_edge"],
-            remove_node=removal * r["add_node"],
-            activation=r["activation"],
-            memory=r["memory"] if c.memory else 0.0,
-        )
-
-
-def _fitness(g: Genome) -> float:
-    f = g.fitness
-    return -math.inf if f is None or math.isnan(f) else float(f)
 
 
 @dataclass
@@ -200,16 +89,14 @@ class Agent:
                     f"{seed_genome.n_outputs} outputs, the problem {n_inputs} and {n_outputs}"
                 )
         self.problem = problem
-        self.seed_genome = seed_genome
         self.state = EvolutionState(
             config=config,
             n_inputs=n_inputs,
             n_outputs=n_outputs,
             registry=InnovationRegistry(n_inputs, n_outputs),
             rng=np.random.default_rng(seed),
+            seed_genome=seed_genome,
         )
-        self._timings: dict[str, float] = {}
-        self._new_evaluated = 0
 
     @classmethod
     def from_state(cls, state: EvolutionState, problem: Problem | FitnessFn) -> Agent:
@@ -238,15 +125,12 @@ class Agent:
         Raises:
             FileNotFoundError, ValueError: see :func:`torchagent.checkpoint.load_checkpoint`.
         """
-        from torchagent.checkpoint import load_checkpoint
-
-        return cls.from_state(load_checkpoint(path), problem)
+        return cls.from_state(checkpoint.load_checkpoint(path), problem)
 
     def save(self, path: str | os.PathLike[str]) -> Path:
-        """Checkpoint the whole state atomically (at any point, even between ask and tell)."""
-        from torchagent.checkpoint import save_checkpoint
-
-        return save_checkpoint(self.state, path)
+        """Checkpoint the whole state atomically (at any point, even between ask and tell);
+        :func:`torchagent.checkpoint.save_checkpoint` of :attr:`state`."""
+        return checkpoint.save_checkpoint(self.state, path)
 
     # ---------------------------------------------------------------- ask / tell
     def ask(self) -> list[Genome]:
@@ -263,7 +147,7 @@ class Agent:
                 self._stage1()
             else:
                 self._stage2()
-            self._timings[f"reproduce_{phase}"] = time.perf_counter() - t0
+            st.timings[f"reproduce_{phase}"] = time.perf_counter() - t0
             st.awaiting = True
         return _unevaluated(st.genomes)
 
@@ -291,7 +175,7 @@ class Agent:
         st.evaluations += len(values)
         st.episodes += ev.episodes
         st.env_steps += ev.env_steps
-        self._new_evaluated += len(values)
+        st.new_evaluated += len(values)
         st.awaiting = False
         t0 = time.perf_counter()
         phase = st.phase
@@ -303,10 +187,10 @@ class Agent:
         else:
             stats = self._after_stage2()
         if phase != "stage2":  # _after_stage2 times its two parts itself
-            self._timings[f"after_{phase}"] = time.perf_counter() - t0
+            st.timings[f"after_{phase}"] = time.perf_counter() - t0
         if stats is not None:
-            stats.update({f"time/{k}": v for k, v in self._timings.items()})
-            self._timings = {}
+            stats.update({f"time/{k}": v for k, v in st.timings.items()})
+            st.timings = {}
         return stats
 
     def evaluate(self, genomes: Sequence[Genome]) -> Evaluation:
@@ -325,9 +209,8 @@ class Agent:
             genomes = self.ask()
             t0 = time.perf_counter()
             ev = self.evaluate(genomes)
-            self._timings["evaluation"] = self._timings.get("evaluation", 0.0) + (
-                time.perf_counter() - t0
-            )
+            timings = self.state.timings
+            timings["evaluation"] = timings.get("evaluation", 0.0) + time.perf_counter() - t0
             stats = self.tell(ev)
             if stats is not None:
                 return stats
@@ -365,7 +248,7 @@ class Agent:
             st.registry,
             st.rng,
             topology=c.initial_topology,
-            seed_genome=self.seed_genome,
+            seed_genome=st.seed_genome,
             memory=c.memory,
             sigma=c.weight_sigma,
         )
@@ -468,7 +351,7 @@ class Agent:
                     i for i in np.flatnonzero(assignment == niche_k).tolist() if i not in protected
                 ]
                 if cand:
-                    worst = min(cand, key=lambda i: (_fitness(genomes[i]), -i))
+                    worst = min(cand, key=lambda i: (fitness_of(genomes[i]), -i))
                     genomes[worst] = child
                     protected.add(worst)
                     st.niche[worst] = int(niche_k)
@@ -480,7 +363,7 @@ class Agent:
         mutated. An unmutated child that equals a parent keeps that parent's fitness, so it
         is not evaluated again; a mutated one is new."""
         st, c = self.state, self.state.config
-        base = crossover(a, _fitness(a), b, _fitness(b), st.rng) if cross else a
+        base = crossover(a, fitness_of(a), b, fitness_of(b), st.rng) if cross else a
         child = mutate(
             base, rates, c.weight_sigma, st.registry, st.rng, memory=c.memory, removal=c.pruning
         )
@@ -518,9 +401,9 @@ class Agent:
         self._update_champion()
         st.phase = "stage1"
         t1 = time.perf_counter()
-        self._timings["speciation_and_controllers"] = t1 - t0
+        st.timings["speciation_and_controllers"] = t1 - t0
         stats = self._stats(fit, vectors, d_desired, i_be, i_av)
-        self._timings["statistics"] = time.perf_counter() - t1
+        st.timings["statistics"] = time.perf_counter() - t1
         return stats
 
     # ------------------------------------------------------------------ helpers
@@ -528,7 +411,7 @@ class Agent:
         st = self.state
         fit = st.fitness
         best = int(np.argmax(fit))
-        if st.champion is None or fit[best] > _fitness(st.champion):
+        if st.champion is None or fit[best] > fitness_of(st.champion):
             st.champion = st.genomes[best]
 
     def _stats(
@@ -544,7 +427,7 @@ class Agent:
             "fitness/best": float(fit.max()),
             "fitness/mean": _finite_mean(fit),
             "fitness/median": float(np.median(finite)) if finite.size else -math.inf,
-            "fitness/best_so_far": _fitness(st.champion) if st.champion else -math.inf,
+            "fitness/best_so_far": fitness_of(st.champion) if st.champion else -math.inf,
             "diversity/mst": st.diversity,
             "diversity/desired": d_desired,
             "selection/n_t": st.n_t,
@@ -560,12 +443,12 @@ class Agent:
             "size/hidden_mean": float(np.mean([g.num_hidden for g in st.genomes])),
             "niches/count": int(np.count_nonzero(sizes)),
             "niches/sizes": sizes.tolist(),
-            "cost/new_evaluated": self._new_evaluated,
+            "cost/new_evaluated": st.new_evaluated,
             "cost/evaluations": st.evaluations,
             "cost/episodes": st.episodes,
             "cost/env_steps": st.env_steps,
         }
-        self._new_evaluated = 0
+        st.new_evaluated = 0
         return stats
 
 

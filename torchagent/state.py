@@ -1,0 +1,102 @@
+"""EvolutionState: every piece of a run's state, as plain values."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from torchagent.config import AgentConfig
+from torchagent.genome import Genome
+from torchagent.innovation import InnovationRegistry
+from torchagent.operators import MutationRates
+
+Phase = Literal["init", "stage1", "stage2"]
+
+
+@dataclass
+class EvolutionState:
+    """Everything a run is, as plain values (checkpointed by checkpoint.py): a checkpoint of
+    it taken at any point resumes to exactly the uninterrupted run.
+
+    Attributes:
+        config: the hyperparameters of the run.
+        n_inputs, n_outputs: network sizes.
+        generation: completed generations (0 once the initial population is evaluated).
+        phase: the step the next ``ask()`` performs (or is waiting on).
+        awaiting: True between the reproduction of a phase and its ``tell()``.
+        genomes: the population, each carrying its fitness once evaluated.
+        niche: niche index of every genome; anchor_vectors: the count vector of every
+            niche's anchor (stage 2 places its children in the nearest niche).
+        elite: which genomes are this generation's elites (never replaced in stage 2).
+        rates: the controlled mutation rates (Eq. 11), keyed by config.CONTROLLED_RATES.
+        tournament_ratio: N_W / N_T as the controller of Eq. 9 sets it; n_t, n_w: the
+            integer pair realising it.
+        d0: the initial diversity D_0 (Eq. 7); diversity: the last D_t.
+        best_history, mean_history: f_be and f_av of every generation (Eq. 10).
+        champion: the best genome found so far.
+        registry: the run's innovation numbers.
+        rng: the run's generator; every random draw goes through it.
+        evaluations, episodes, env_steps: cost counters.
+        problem_state: opaque plain data a stateful problem keeps across generations.
+        seed_genome: the genome the initial population copies (None: AGENT's random
+            initial topologies, II.B).
+        new_evaluated: genomes evaluated since the last generation's statistics.
+        timings: seconds spent in each part of the current generation so far.
+    """
+
+    config: AgentConfig
+    n_inputs: int
+    n_outputs: int
+    registry: InnovationRegistry
+    rng: np.random.Generator
+    generation: int = 0
+    phase: Phase = "init"
+    awaiting: bool = False
+    genomes: list[Genome] = field(default_factory=list)
+    niche: list[int] = field(default_factory=list)
+    anchor_vectors: list[list[int]] = field(default_factory=list)
+    elite: list[bool] = field(default_factory=list)
+    rates: dict[str, float] = field(default_factory=dict)
+    tournament_ratio: float = 0.0
+    n_t: int = 0
+    n_w: int = 0
+    d0: float = 0.0
+    diversity: float = 0.0
+    best_history: list[float] = field(default_factory=list)
+    mean_history: list[float] = field(default_factory=list)
+    champion: Genome | None = None
+    evaluations: int = 0
+    episodes: int = 0
+    env_steps: int = 0
+    problem_state: dict[str, Any] = field(default_factory=dict)
+    seed_genome: Genome | None = None
+    new_evaluated: int = 0
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def fitness(self) -> np.ndarray:
+        """Fitness of every genome (-inf where not yet evaluated or failed)."""
+        return np.array([fitness_of(g) for g in self.genomes], dtype=np.float64)
+
+    def mutation_rates(self) -> MutationRates:
+        """The per-element rates the operators use, removals at removal_factor x additions."""
+        r, c = self.rates, self.config
+        removal = c.removal_factor if c.pruning else 0.0
+        return MutationRates(
+            weight=r["weight"],
+            add_edge=r["add_edge"],
+            add_node=r["add_node"],
+            remove_edge=removal * r["add_edge"],
+            remove_node=removal * r["add_node"],
+            activation=r["activation"],
+            memory=r["memory"] if c.memory else 0.0,
+        )
+
+
+def fitness_of(g: Genome) -> float:
+    """A genome's fitness, -inf where it has none (not evaluated, or NaN)."""
+    f = g.fitness
+    return -math.inf if f is None or math.isnan(f) else float(f)
