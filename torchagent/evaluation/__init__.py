@@ -1,0 +1,27 @@
+"""Evaluating a whole population on episodic control tasks (paper section IV.A.1).
+
+* :mod:`~torchagent.evaluation.spaces`: observation scaling and action decoding;
+* :mod:`~torchagent.evaluation.rollout`: one episode per row of a batched env, finished
+  rows masked out, env steps and episodes counted exactly;
+* :mod:`~torchagent.evaluation.progressive`: the progressive multi-scenario fitness, Eq. 13;
+* :mod:`~torchagent.evaluation.episodic`: :class:`EpisodicProblem`, the
+  :class:`~torchagent.problem.Problem` of a batched env.
+
+The batched environment is anything with the :class:`~torchagent.problem.BatchedEnv`
+interface; this package knows no particular task.
+"""
+
+from torchagent.evaluation.episodic import EpisodicProblem
+from torchagent.evaluation.progressive import passes, progressive_fitness
+from torchagent.evaluation.rollout import Rollout, rollout
+from torchagent.evaluation.spaces import ActionMap, ObservationScaler
+
+__all__ = [
+    "ActionMap",
+    "EpisodicProblem",
+    "ObservationScaler",
+    "Rollout",
+    "passes",
+    "progressive_fitness",
+    "rollout",
+]

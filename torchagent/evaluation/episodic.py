@@ -1,0 +1,185 @@
+"""EpisodicProblem: a batched episodic task as an AGENT problem (paper section IV.A.1)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any, Literal
+
+import numpy as np
+import torch
+from gymnasium import spaces
+
+from torchagent.evaluation.progressive import passes, progressive_fitness
+from torchagent.evaluation.rollout import Rollout, rollout
+from torchagent.evaluation.spaces import ActionMap, ObservationScaler
+from torchagent.genome import Genome
+from torchagent.nn.population import PopulationNet
+from torchagent.problem import EnvFactory, Evaluation
+
+
+class EpisodicProblem:
+    """A batched episodic task as an AGENT :class:`~torchagent.evolution.Problem`, with
+    the progressive multi-scenario fitness of Eq. 13.
+
+    ``scenarios`` (N_s) reset seeds are drawn once per run from the run's generator and kept
+    in the run's problem state (so in every checkpoint). Progressive mode: every genome
+    plays scenario 1; after scenario j a genome goes on to scenario j + 1 only if its reward
+    passes :func:`passes` against F*_j, the best reward any genome has reached on scenario j
+    so far in the run (this round included); each round (one scenario, every genome still
+    in) runs as one batch. Full mode (``progressive=False``) plays every scenario, all in
+    one batch. Fitness: :func:`progressive_fitness`.
+
+    Args:
+        make_env: builds a batched env of a given number of copies.
+        observation_space, action_space: the single env's spaces.
+        scenarios: N_s >= 1.
+        progressive: progressive (True) or full evaluation.
+        threshold: the pass ratio (0.8 in the paper).
+        backend, dtype, threads: the PopulationNet settings (``"auto"``: numba on CPU).
+        device: where the networks run (None: the CPU); a CUDA device uses the torch
+            backend, the environments stay where they are (numpy on the CPU).
+        max_steps: a cap on episode length (None: the env's own time limit).
+        name: for messages and reports.
+        progress: show a tqdm bar over the scenario rounds of each evaluation (for long
+            ones, such as the Box2D tasks); off by default.
+        compact: let :func:`rollout` stop computing genomes whose episodes have all
+            ended (the same fitnesses, less work; off only to measure the difference).
+        scale_observations: map bounded observations to [-1, 1]
+            (:class:`ObservationScaler`); False feeds them raw.
+
+    Raises:
+        ValueError: bad spaces or settings.
+    """
+
+    def __init__(
+        self,
+        make_env: EnvFactory,
+        observation_space: spaces.Space[Any],
+        action_space: spaces.Space[Any],
+        *,
+        scenarios: int = 5,
+        progressive: bool = True,
+        threshold: float = 0.8,
+        backend: Literal["auto", "torch", "numba"] = "auto",
+        dtype: torch.dtype = torch.float32,
+        threads: int | None = 1,
+        device: torch.device | str | None = None,
+        max_steps: int | None = None,
+        name: str = "episodic",
+        progress: bool = False,
+        compact: bool = True,
+        scale_observations: bool = True,
+    ) -> None:
+        if scenarios < 1:
+            raise ValueError(f"scenarios must be >= 1, got {scenarios}")
+        if not 0 < threshold <= 1:
+            raise ValueError(f"threshold must be in (0, 1], got {threshold}")
+        self.make_env = make_env
+        self.actions = ActionMap(action_space)
+        self.observations = ObservationScaler(observation_space, scale_observations)
+        self.n_inputs = self.observations.n_inputs
+        self.n_outputs = self.actions.n_outputs
+        self.scenarios = scenarios
+        self.progressive = progressive
+        self.threshold = threshold
+        self.compact = compact
+        self.backend = backend
+        self.dtype = dtype
+        self.threads = threads
+        self.device = None if device is None else torch.device(device)
+        if self.device is not None and self.device.type != "cpu" and backend == "numba":
+            raise ValueError(f"the numba backend runs on the CPU only, not on {self.device}")
+        self.max_steps = max_steps
+        self.name = name
+        self.progress = progress
+
+    def scenario_seeds(self, rng: np.random.Generator, state: dict[str, Any]) -> list[int]:
+        """The run's N_s scenario seeds, drawn from ``rng`` on first use."""
+        seeds = state.get("scenario_seeds")
+        if seeds is None or len(seeds) != self.scenarios:
+            seeds = [int(s) for s in rng.integers(0, 2**31 - 1, self.scenarios)]
+            state["scenario_seeds"] = seeds
+            state["best_rewards"] = [-math.inf] * self.scenarios
+        return list(seeds)
+
+    def _play(self, genomes: Sequence[Genome], seeds: Sequence[int]) -> Rollout:
+        """Every genome on every seed: rows genome-major, ``len(seeds)`` rows per genome."""
+        e = len(seeds)
+        on_cpu = self.device is None or self.device.type == "cpu"
+        net = PopulationNet(
+            genomes,
+            e,
+            backend=self.backend if on_cpu else "torch",
+            dtype=self.dtype,
+            device=self.device,
+            threads=self.threads if on_cpu and self.backend != "torch" else None,
+        )
+        env = self.make_env(len(genomes) * e)
+        try:
+            return rollout(
+                net,
+                env,
+                list(seeds) * len(genomes),
+                self.actions,
+                self.observations,
+                self.max_steps,
+                self.name,
+                self.compact,
+            )
+        finally:
+            close = getattr(env, "close", None)
+            if close is not None:
+                close()
+
+    def episode_returns(self, genome: Genome, seeds: Sequence[int]) -> np.ndarray:
+        """The return of ``genome`` on one episode per seed, all in one batch (for testing
+        a champion on fresh seeds).
+
+        Returns:
+            ``(len(seeds),)`` returns, -inf for an episode that met a non-finite value.
+        """
+        return self._play([genome], list(seeds)).returns
+
+    def evaluate(
+        self, genomes: Sequence[Genome], rng: np.random.Generator, state: dict[str, Any]
+    ) -> Evaluation:
+        """Fitness of every genome (see the class docstring)."""
+        g = len(genomes)
+        if g == 0:
+            return Evaluation([])
+        seeds = self.scenario_seeds(rng, state)
+        best = [float(b) for b in state["best_rewards"]]
+        rewards = np.zeros((g, self.scenarios))
+        played = np.zeros((g, self.scenarios), dtype=bool)
+        episodes = env_steps = 0
+        if not self.progressive:
+            out = self._play(genomes, seeds)
+            rewards[:] = out.returns.reshape(g, self.scenarios)
+            played[:] = True
+            episodes, env_steps = g * self.scenarios, out.env_steps
+            best = np.maximum(best, rewards.max(axis=0)).tolist()
+        else:
+            from tqdm import tqdm
+
+            active = np.arange(g)
+            rounds = tqdm(
+                range(self.scenarios),
+                desc="scenarios",
+                unit="round",
+                leave=False,
+                disable=not self.progress,
+            )
+            for j in rounds:
+                if active.size == 0:
+                    break
+                out = self._play([genomes[int(i)] for i in active], [seeds[j]])
+                rewards[active, j] = out.returns
+                played[active, j] = True
+                episodes += active.size
+                env_steps += out.env_steps
+                best[j] = max(best[j], float(out.returns.max()))
+                active = active[passes(out.returns, best[j], self.threshold)]
+        state["best_rewards"] = best
+        fitness = progressive_fitness(rewards, played, self.scenarios)
+        return Evaluation(fitness.tolist(), episodes=episodes, env_steps=env_steps)

@@ -1,0 +1,197 @@
+"""One episode on every row of a batched environment, for a whole population at once.
+
+A population compiled into one :class:`~torchagent.nn.population.PopulationNet` plays one
+batch of environments (B = genomes x scenarios); nothing loops over genomes in Python.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from torchagent._jit import jit
+from torchagent.evaluation.spaces import ActionMap, ObservationScaler
+from torchagent.nn.population import PopulationNet
+from torchagent.problem import BatchedEnv
+
+logger = logging.getLogger("torchagent.evaluation")
+
+
+@dataclass
+class Rollout:
+    """What :func:`rollout` measured.
+
+    Attributes:
+        returns: ``(B,)`` the undiscounted return of every row's episode.
+        steps: ``(B,)`` the steps every row's episode took.
+    """
+
+    returns: np.ndarray
+    steps: np.ndarray
+
+    @property
+    def env_steps(self) -> int:
+        return int(self.steps.sum())
+
+
+def rollout(
+    net: PopulationNet,
+    env: BatchedEnv,
+    seeds: Sequence[int],
+    actions: ActionMap,
+    observations: ObservationScaler,
+    max_steps: int | None = None,
+    name: str = "env",
+    compact: bool = True,
+) -> Rollout:
+    """Play one episode on every row: row ``b`` is genome ``b // E`` of ``net`` on copy
+    ``b`` of ``env``, reset with ``seeds[b]``.
+
+    The environment does not auto-reset; a row whose episode ended (terminated or
+    truncated) stops counting (its later rewards and steps are masked; the env may go on
+    stepping it). The loop ends when every row has ended, or after ``max_steps`` steps.
+    A row that meets a NaN or infinite observation or reward ends there with return
+    -inf (the worst fitness), and a warning naming ``name`` and the seed is logged; the
+    other rows go on.
+
+    Compaction (``compact``, the default): once at most three quarters of the genomes
+    still computed have a live row, the others are dropped. The net then steps only the
+    genomes with a live row (``PopulationNet(..., genomes=)``), and an env with a
+    ``keep(rows)`` method (the classic-control envs have one) keeps only their copies;
+    an env without one goes on receiving actions for every copy (the last ones for the
+    dropped copies, whose episodes have ended). The returns and step counts are the same
+    either way; only the work done for rows whose episode is over is saved.
+
+    Raises:
+        ValueError: the sizes of ``net``, ``env`` and ``seeds`` disagree.
+    """
+    b = net.batch_size
+    if env.num_envs != b or len(seeds) != b:
+        raise ValueError(
+            f"the net has {b} rows, the env {env.num_envs} copies and {len(seeds)} seeds"
+        )
+    n_gen, e = net.n_genomes, net.envs_per_genome
+    can_keep = compact and callable(getattr(env, "keep", None))
+    obs = np.asarray(env.reset(seed=list(seeds)), dtype=np.float64)
+    net.reset_state()
+    returns = np.zeros(b)
+    steps = np.zeros(b, dtype=np.int64)
+    alive = np.ones(b, dtype=bool)
+    failed = np.zeros(b, dtype=bool)
+    genomes = np.arange(n_gen)  # the genomes the net steps
+    held = np.arange(b)  # the rows the env holds, in its order (obs, rewards, flags)
+    pos: np.ndarray | None = None  # where the net's rows sit in ``held``; None: all of them
+    last: np.ndarray | None = None  # the last actions of every held row
+    ended = False  # whether some episode ended at the last step (compaction looks then)
+    account = jit(_account) or _account  # compiled: one call, not a dozen numpy ops
+    t = 0
+    with torch.no_grad():
+        while True:
+            if not np.isfinite(obs).all():  # rare: the row-wise check only then
+                bad = np.zeros(b, dtype=bool)
+                bad[held] = ~np.isfinite(obs).all(axis=1)
+                bad &= alive
+                if bad.any():
+                    _fail(bad, failed, alive, returns, seeds, name, t, "observation")
+                    ended = True
+                obs = np.where(np.isfinite(obs), obs, 0.0)  # keep NaN out of the net
+            if not alive.any() or (max_steps is not None and t >= max_steps):
+                break
+            if compact and ended:
+                live = np.flatnonzero(alive.reshape(n_gen, e).any(axis=1))
+                if 4 * live.size <= 3 * genomes.size:
+                    genomes = live
+                    rows = (genomes[:, None] * e + np.arange(e)).ravel()
+                    at = np.searchsorted(held, rows)
+                    if can_keep:
+                        env.keep(at)  # type: ignore[attr-defined]
+                        obs, held, pos = obs[at], rows, None
+                    else:
+                        pos = at
+                        assert last is not None
+                        last = np.array(last, copy=True)
+            x = obs if pos is None else obs[pos]
+            y = net(observations(x), genomes=None if genomes.size == n_gen else genomes)
+            act = actions(y)
+            if pos is None:
+                last = act
+            else:
+                assert last is not None
+                last[pos] = act
+                act = last
+            obs, reward, terminated, truncated = env.step(act)
+            obs = np.asarray(obs, dtype=np.float64)
+            reward = np.asarray(reward, dtype=np.float64)
+            done = (np.asarray(terminated, np.bool_), np.asarray(truncated, np.bool_))
+            ended, bad_reward = account(held, alive, steps, returns, reward, *done)
+            if bad_reward:  # rare: the step that gave it counts, its return is lost
+                bad = np.zeros(b, dtype=bool)
+                bad[held] = ~np.isfinite(reward)
+                bad &= alive
+                _fail(bad, failed, alive, returns, seeds, name, t, "reward")
+                ended = True
+            t += 1
+    returns[failed] = -np.inf
+    return Rollout(returns, steps)
+
+
+def _account(
+    held: np.ndarray,
+    alive: np.ndarray,
+    steps: np.ndarray,
+    returns: np.ndarray,
+    reward: np.ndarray,
+    terminated: np.ndarray,
+    truncated: np.ndarray,
+) -> tuple[bool, bool]:
+    """One step's bookkeeping, in place: for each live row ``held[j]``, count the step, add
+    ``reward[j]`` and end the row if the step terminated or truncated it. A non-finite
+    reward is neither added nor ends the row: the caller fails it (:func:`_fail`).
+
+    Returns:
+        (whether some row ended, whether some live row got a non-finite reward).
+    """
+    ended = False
+    bad = False
+    for j in range(held.shape[0]):
+        r = held[j]
+        if not alive[r]:
+            continue
+        steps[r] += 1
+        x = reward[j]
+        if not math.isfinite(x):
+            bad = True
+            continue
+        returns[r] += x
+        if terminated[j] or truncated[j]:
+            alive[r] = False
+            ended = True
+    return ended, bad
+
+
+def _fail(
+    bad: np.ndarray,
+    failed: np.ndarray,
+    alive: np.ndarray,
+    returns: np.ndarray,
+    seeds: Sequence[int],
+    name: str,
+    t: int,
+    what: str,
+) -> None:
+    for b in np.flatnonzero(bad):
+        logger.warning(
+            "%s (seed %d) gave a non-finite %s at step %d; that genome gets the worst fitness",
+            name,
+            seeds[int(b)],
+            what,
+            t,
+        )
+    failed |= bad
+    alive &= ~bad
+    returns[bad] = 0.0
