@@ -6,10 +6,10 @@ from torchagent.evolution import Agent, RunResult
 from torchagent.export import export_torchscript
 from torchagent.genome import FORMAT, Activation, EdgeGene, Genome, NodeGene
 from torchagent.innovation import InnovationRegistry
-from torchagent.logging import ConsoleLogger, TensorBoardLogger
 from torchagent.nn import GenomeModule, compile_genome
 from torchagent.problem import Evaluation, Problem
 from torchagent.reference import ReferenceNetwork
+from torchagent.reporters import ConsoleLogger, TensorBoardLogger
 from torchagent.state import EvolutionState
 
 __all__ = [

@@ -1,12 +1,9 @@
 """Reporters: what TensorBoardLogger writes is read back with TensorBoard's own reader and
-compared with the stats the run returned; the drawing and the console line."""
+compared with the stats the run returned; the console line."""
 
 from __future__ import annotations
 
-import importlib.util
 import io
-import logging
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -18,17 +15,8 @@ from tensorboard.plugins.hparams import plugin_data_pb2
 from problems.supervised import XOR
 from torchagent.config import CONTROLLED_RATES, AgentConfig
 from torchagent.evolution import Agent, RunResult
-from torchagent.genome import Activation, EdgeGene, Genome, NodeGene
-from torchagent.logging import (
-    HPARAM_METRIC,
-    ConsoleLogger,
-    TensorBoardLogger,
-    draw_genome,
-    format_line,
-    genome_layout,
-)
+from torchagent.reporters import HPARAM_METRIC, ConsoleLogger, TensorBoardLogger, format_line
 
-HAS_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
 GENERATIONS = 3
 LOAD_ALL = {"scalars": 0, "histograms": 0, "images": 0, "tensors": 0, "compressedHistograms": 0}
 
@@ -144,7 +132,6 @@ def test_histograms_config_text_and_hparams(logged_run: tuple[Path, RunResult]) 
     assert acc.Scalars(HPARAM_METRIC)[-1].value == pytest.approx(result.champion.fitness)
 
 
-@pytest.mark.skipif(not HAS_MATPLOTLIB, reason="matplotlib is not installed")
 def test_champion_image_every_draw_every_and_at_close(logged_run: tuple[Path, RunResult]) -> None:
     acc = read_run(logged_run[0])
     assert acc.Tags()["images"] == ["champion"]
@@ -155,21 +142,12 @@ def test_champion_image_every_draw_every_and_at_close(logged_run: tuple[Path, Ru
     assert images[0].width > 100 and images[0].height > 100
 
 
-def test_without_matplotlib_images_are_skipped_with_one_warning(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
-) -> None:
-    monkeypatch.setitem(sys.modules, "matplotlib", None)  # makes `import matplotlib` fail
-    with pytest.raises(ImportError, match="pip install matplotlib"):
-        draw_genome(memory_genome())
-    with (
-        caplog.at_level(logging.WARNING, logger="torchagent.logging"),
-        TensorBoardLogger(tmp_path, draw_every=1, histogram_every=0, hparams=False) as logger,
-    ):
+def test_without_histograms_and_hparams_every_champion_is_drawn_once(tmp_path: Path) -> None:
+    with TensorBoardLogger(tmp_path, draw_every=1, histogram_every=0, hparams=False) as logger:
         run_xor(logger)
-    warnings = [r for r in caplog.records if "matplotlib" in r.getMessage()]
-    assert len(warnings) == 1
     acc = read_run(tmp_path)
-    assert acc.Tags()["images"] == []
+    # Every generation drawn, and close() does not draw the last one a second time.
+    assert [e.step for e in acc.Images("champion")] == list(range(1, GENERATIONS + 1))
     assert acc.Tags()["histograms"] == []
     assert "fitness/best" in acc.Tags()["scalars"]
     assert acc.Tags()["tensors"] == ["config/text_summary"]
@@ -212,60 +190,3 @@ def test_console_logger_prints_one_line_per_generation() -> None:
 def test_format_line_marks_missing_values() -> None:
     line = format_line({"generation": 4, "fitness/best": float("-inf")})
     assert line == "gen    4  best -inf  mean ?  D_t ? / ?  N_T/N_W ?/?"
-
-
-def memory_genome(hidden_memory: int = 1, sign: float = 1.0) -> Genome:
-    """2 inputs, bias, 2 outputs, three hidden nodes (two with memory), a skip edge."""
-    nodes = [
-        NodeGene(0, "input"),
-        NodeGene(1, "input"),
-        NodeGene(2, "bias"),
-        NodeGene(3, "output", Activation.MOD_SIGMOID, 0),
-        NodeGene(4, "output", Activation.SIGMOID, 1),
-        NodeGene(5, "hidden", Activation.RAMP, hidden_memory),
-        NodeGene(6, "hidden", Activation.SIGMOID, 2),
-        NodeGene(7, "hidden", Activation.MOD_SIGMOID, 0),
-    ]
-    weights = [
-        (0, 5, 1.2),
-        (1, 5, -0.7),
-        (2, 6, 0.3),
-        (5, 6, -1.5 * sign),
-        (6, 3, 2.0),
-        (0, 3, -0.2),
-        (1, 7, 0.9),
-        (7, 4, -0.4),
-        (5, 4, 0.1),
-    ]
-    edges = [EdgeGene(s, t, w, i) for i, (s, t, w) in enumerate(weights)]
-    return Genome.build(2, 2, nodes, edges, fitness=1.5).validate()
-
-
-def test_layout_puts_inputs_left_outputs_right_and_edges_forward() -> None:
-    g = memory_genome()
-    pos = genome_layout(g)
-    assert set(pos) == set(g.nodes)
-    assert all(pos[n][0] == 0 for n in (0, 1, 2))
-    assert [pos[n][1] for n in (0, 1, 2)] == sorted((pos[n][1] for n in (0, 1, 2)), reverse=True)
-    last = max(x for x, _ in pos.values())
-    assert all(pos[n][0] == last for n in g.output_ids)
-    assert all(pos[e.source][0] < pos[e.target][0] for e in g.edges.values())
-    assert pos[6][0] == 2  # after hidden node 5, its deepest predecessor
-    assert len(set(pos.values())) == len(pos)  # no two nodes on one spot
-
-
-@pytest.mark.skipif(not HAS_MATPLOTLIB, reason="matplotlib is not installed")
-def test_draw_genome_writes_a_png_that_shows_memory_and_weight_sign(tmp_path: Path) -> None:
-    from matplotlib.figure import Figure
-
-    from torchagent.logging import figure_to_array
-
-    path = tmp_path / "champion.png"
-    fig = draw_genome(memory_genome(), path)
-    assert isinstance(fig, Figure)
-    assert path.read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
-    base = figure_to_array(fig)
-    assert base.dtype == np.uint8 and base.ndim == 3 and base.shape[2] == 3
-    assert np.array_equal(base, figure_to_array(draw_genome(memory_genome())))  # deterministic
-    assert not np.array_equal(base, figure_to_array(draw_genome(memory_genome(hidden_memory=0))))
-    assert not np.array_equal(base, figure_to_array(draw_genome(memory_genome(sign=-1.0))))
