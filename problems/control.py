@@ -1,6 +1,6 @@
 """Gymnasium control tasks as AGENT problems, evaluated as one batch per round.
 
-The classic-control tasks run on the bit-exact numpy re-implementations of
+The classic-control tasks run on the bit-exact re-implementations of
 :mod:`problems.classic_control`; everything else goes through :mod:`problems.gym_envs`
 (``gymnasium.vector``).
 """
@@ -17,27 +17,29 @@ from torchagent.evaluation import EpisodicProblem
 def make_problem(
     env_id: str,
     *,
-    scenarios: int = 5,
-    progressive: bool = True,
-    threshold: float = 0.8,
     env_kwargs: Mapping[str, Any] | None = None,
+    vector: bool = False,
     **kwargs: Any,
 ) -> EpisodicProblem:
     """The problem of Gymnasium env ``env_id``.
 
     Args:
         env_id: a Gymnasium id (Box observation; Discrete or Box action).
-        scenarios: N_s, the scenarios per evaluation (Eq. 13).
-        progressive: progressive (True) or full evaluation.
-        threshold: the pass ratio of the progressive evaluation.
-        env_kwargs: keyword arguments for ``gymnasium.make`` (Gymnasium-vector envs only).
-        kwargs: passed to :class:`~torchagent.evaluation.EpisodicProblem` (backend, ...).
+        env_kwargs: keyword arguments for ``gymnasium.make`` (they select the
+            ``gymnasium.vector`` path: the compiled classic-control envs take none).
+        vector: play a classic-control task through ``gymnasium.vector`` too (the compiled
+            envs are the same task, bit for bit, and much faster; this is for comparing).
+        kwargs: the evaluation settings (``scenarios``, ``progressive``,
+            ``progress_threshold``, ``scale_observations``) and the run settings (``device``,
+            ``backend``, ``max_steps``, ...) of
+            :class:`~torchagent.evaluation.EpisodicProblem`.
 
     Raises:
-        ValueError: an unknown env id or unsupported spaces.
+        ValueError: an unknown env id, unsupported spaces or a bad setting.
+        TypeError: a keyword that is no setting of EpisodicProblem.
     """
     probe: Any
-    if env_id in classic_control.KNOWN_ENV_IDS and not env_kwargs:
+    if env_id in classic_control.KNOWN_ENV_IDS and not env_kwargs and not vector:
         probe = classic_control.make_batched(env_id, 1)
 
         def make_env(n: int) -> Any:
@@ -53,12 +55,5 @@ def make_problem(
             return gym_envs.make_vector(env_id, n, env_kwargs=env_kwargs)
 
     return EpisodicProblem(
-        make_env,
-        probe.observation_space,
-        probe.action_space,
-        scenarios=scenarios,
-        progressive=progressive,
-        threshold=threshold,
-        name=env_id,
-        **kwargs,
+        make_env, probe.observation_space, probe.action_space, name=env_id, **kwargs
     )

@@ -23,10 +23,16 @@ from torchagent.state import EvolutionState
 
 FORMAT = "torchagent.checkpoint/2"
 _FORMAT_1 = "torchagent.checkpoint/1"
-"""Before the seed genome, the new-evaluated count and the timings were run state; a
+"""Before the seed genome, the problem's settings, the new-evaluated count and the timings
+were run state; a
 checkpoint of this format loads with those empty (exact for runs without a seed genome
 saved at a generation's end, as the CLI saves them)."""
-_ADDED_IN_2: dict[str, Any] = {"seed_genome": None, "new_evaluated": 0, "timings": {}}
+_ADDED_IN_2: dict[str, Any] = {
+    "seed_genome": None,
+    "problem_settings": {},
+    "new_evaluated": 0,
+    "timings": {},
+}
 
 _PLAIN_FIELDS = (
     "n_inputs",
@@ -49,6 +55,7 @@ _PLAIN_FIELDS = (
     "episodes",
     "env_steps",
     "problem_state",
+    "problem_settings",
     "new_evaluated",
     "timings",
 )

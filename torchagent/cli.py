@@ -3,7 +3,8 @@
 
 A run directory explains itself::
 
-    RUN_DIR/config.toml            the problem, the seed and the resolved AgentConfig
+    RUN_DIR/config.toml            [run] problem and seed, [problem] its evaluation
+                                   settings, [config] the resolved AgentConfig
     RUN_DIR/checkpoints/latest.pt  the whole EvolutionState after the last generation
     RUN_DIR/checkpoints/best.pt    the state when the best champion so far was found
     RUN_DIR/champion.json          the champion genome (DESIGN.md genome format)
@@ -14,8 +15,11 @@ A run directory explains itself::
 
 Every bad input (an unknown problem, an unknown ``--set`` key, a value of the wrong type,
 a missing run directory, a corrupt checkpoint) ends with a one-line error on stderr and
-exit status 2; nothing already saved is overwritten. The command imports ``problems``
-(task definitions) lazily: it is the edge where the library meets the tasks.
+exit status 2; nothing already saved is overwritten. ``run`` and ``resume`` stop early with
+``--stop-after K`` (exit 0) or on Ctrl-C (the current generation finishes and is
+checkpointed, exit 130; a second Ctrl-C stops at once); both print the ``torchagent resume``
+line that continues the run exactly. Problems come from :mod:`torchagent.registry` (entry
+points of installed packages): the command names no task package.
 """
 
 from __future__ import annotations
@@ -24,15 +28,22 @@ import argparse
 import csv
 import dataclasses
 import math
+import signal
 import sys
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, get_args, get_type_hints
 
-from torchagent.config import AgentConfig
+from torchagent import registry
+from torchagent.checkpoint import load_checkpoint
+from torchagent.config import EVALUATION_SETTINGS, AgentConfig
 from torchagent.evolution import Agent, Stats
-from torchagent.genome import atomic_write, atomic_write_text
+from torchagent.genome import Genome, atomic_write, atomic_write_text
+from torchagent.problem import Problem
+from torchagent.registry import ProblemSpec
+from torchagent.reporters import TensorBoardLogger
+from torchagent.state import EvolutionState
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -55,7 +66,10 @@ def parse_value(name: str, text: str) -> Any:
     names = [f.name for f in dataclasses.fields(AgentConfig)]
     if name not in names:
         raise CLIError(f"unknown config key {name!r} (see AgentConfig for the fields)")
-    hint = hints[name]
+    return _parse_typed(name, text, hints[name])
+
+
+def _parse_typed(name: str, text: str, hint: Any) -> Any:
     try:
         if hint is bool:
             low = text.strip().lower()
@@ -67,34 +81,77 @@ def parse_value(name: str, text: str) -> Any:
         if hint is float:
             return float(text)
     except ValueError:
-        raise CLIError(f"--set {name}={text}: expected a {hint.__name__}") from None
+        kind = {bool: "a bool (true/false)", int: "an integer", float: "a number"}[hint]
+        raise CLIError(f"--set {name}={text}: expected {kind}") from None
     if get_args(hint) and text not in get_args(hint):
         raise CLIError(f"--set {name}={text}: expected one of {', '.join(get_args(hint))}")
     return text
 
 
-def resolve_config(
-    defaults: Mapping[str, Any], file: Path | None, overrides: Mapping[str, Any]
-) -> AgentConfig:
-    """AgentConfig from the library defaults, then the problem's ``defaults``, then the
-    ``[config]`` table of a TOML ``file``, then ``overrides``.
+def split_overrides(
+    items: Sequence[str], spec: ProblemSpec
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``--set KEY=VALUE`` items as (AgentConfig overrides, the problem's evaluation
+    settings): a key is an AgentConfig field or one of the problem's settings (typed as
+    its default).
 
     Raises:
-        CLIError: an unreadable file, an unknown key or an invalid value.
+        CLIError: a malformed item, a key that is neither, or a value of the wrong type.
     """
-    values = dict(defaults)
-    if file is not None:
-        try:
-            data = tomllib.loads(file.read_text())
-        except (OSError, tomllib.TOMLDecodeError) as err:
-            raise CLIError(f"cannot read config file {file}: {err}") from None
-        table = data.get("config", data)
-        if not isinstance(table, dict):
-            raise CLIError(f"{file}: [config] must be a table")
-        values.update(table)
-    values.update(overrides)
+    config: dict[str, Any] = {}
+    settings: dict[str, Any] = {}
+    fields = {f.name for f in dataclasses.fields(AgentConfig)}
+    for item in items:
+        key, sep, value = item.partition("=")
+        key, value = key.strip(), value.strip()
+        if not sep:
+            raise CLIError(f"--set expects key=value, got {item!r}")
+        if key in fields:
+            config[key] = parse_value(key, value)
+        elif key in spec.settings:
+            settings[key] = _parse_typed(key, value, type(spec.settings[key]))
+        else:
+            takes = ", ".join(sorted(spec.settings)) or "none"
+            raise CLIError(
+                f"unknown --set key {key!r}: neither an AgentConfig field nor an evaluation "
+                f"setting of {spec.name} (its settings: {takes})"
+            )
+    return config, settings
+
+
+def read_config_file(file: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The ``[config]`` and ``[problem]`` tables of a TOML file (a file with neither table
+    is taken as a ``[config]`` table).
+
+    Raises:
+        CLIError: an unreadable file or tables that are not tables.
+    """
     try:
-        return AgentConfig.from_dict(values)
+        data = tomllib.loads(file.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as err:
+        raise CLIError(f"cannot read config file {file}: {err}") from None
+    if "config" not in data and "problem" not in data:
+        data = {"config": data}
+    tables = []
+    for name in ("config", "problem"):
+        table = data.get(name, {})
+        if not isinstance(table, dict):
+            raise CLIError(f"{file}: [{name}] must be a table")
+        tables.append(dict(table))
+    return tables[0], tables[1]
+
+
+def resolve_config(
+    defaults: Mapping[str, Any], table: Mapping[str, Any], overrides: Mapping[str, Any]
+) -> AgentConfig:
+    """AgentConfig from the library defaults, then the problem's ``defaults``, then a
+    ``[config]`` ``table``, then ``overrides``.
+
+    Raises:
+        CLIError: an unknown key or an invalid value.
+    """
+    try:
+        return AgentConfig.from_dict({**defaults, **table, **overrides})
     except ValueError as err:
         raise CLIError(str(err)) from None
 
@@ -107,10 +164,12 @@ def _toml_value(v: Any) -> str:
     return repr(v)
 
 
-def config_toml(run: Mapping[str, Any], config: AgentConfig) -> str:
-    """The run settings and the config as TOML (flat tables of scalars)."""
-    lines = ["# torchagent run settings and the resolved AgentConfig", "[run]"]
-    lines += [f"{k} = {_toml_value(v)}" for k, v in run.items()]
+def config_toml(run: Mapping[str, Any], problem: Mapping[str, Any], config: AgentConfig) -> str:
+    """The run settings, the problem's evaluation settings and the config as TOML (flat
+    tables of scalars)."""
+    lines = ["# torchagent run settings, evaluation settings and the resolved AgentConfig"]
+    lines += ["[run]"] + [f"{k} = {_toml_value(v)}" for k, v in run.items()]
+    lines += ["", "[problem]"] + [f"{k} = {_toml_value(v)}" for k, v in problem.items()]
     lines += ["", "[config]"]
     lines += [f"{k} = {_toml_value(v)}" for k, v in config.to_dict().items()]
     return "\n".join(lines) + "\n"
@@ -179,52 +238,92 @@ class Progress:
 
 
 # ------------------------------------------------------------------------ commands
-def _load_spec(name: str) -> Any:
-    from problems import registry
-
+def _load_spec(name: str) -> ProblemSpec:
     try:
         return registry.get(name)
     except ValueError as err:
         raise CLIError(str(err)) from None
 
 
-def _make_problem(spec: Any, config: AgentConfig, device: str | None = None) -> Any:
-    extra = {} if device is None else {"device": device}
+def _make_problem(
+    spec: ProblemSpec, settings: Mapping[str, Any], device: str | None = None
+) -> Problem:
     try:
-        return spec.make(
-            scenarios=config.scenarios,
-            progressive=config.progressive,
-            threshold=config.progress_threshold,
-            scale_observations=config.scale_observations,
-            **extra,
-        )
+        return spec.build(settings, device=device)
     except (ValueError, RuntimeError) as err:  # torch.device raises RuntimeError
         raise CLIError(f"cannot set up {spec.name}: {err}") from None
 
 
-def _env_entry_point(name: str) -> str:
+def _env_entry_point(spec: ProblemSpec) -> str:
     """The Gymnasium entry point of a problem's env ('' for other problems)."""
     import gymnasium
 
-    env_id = _load_spec(name).env_id or name
     try:
-        return str(gymnasium.spec(env_id).entry_point)
+        return str(gymnasium.spec(spec.env_id or spec.name).entry_point)
     except Exception:  # not a Gymnasium id
         return ""
 
 
-def _evolve(agent: Agent, root: Path, generations: int, quiet: bool) -> None:
-    from torchagent.logging import TensorBoardLogger
+class _Interrupt:
+    """SIGINT during a run: the first one lets the current generation finish (its
+    checkpoint is written, then the run stops); a second one stops at once, keeping the
+    checkpoint of the last complete generation."""
 
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: Any = None
+
+    def __enter__(self) -> _Interrupt:
+        self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        signal.signal(signal.SIGINT, self._previous)
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print(
+            "\ntorchagent: interrupted; finishing the current generation (Ctrl-C again to "
+            "stop now)",
+            file=sys.stderr,
+        )
+
+
+class _StopRun(Exception):
+    """Raised by a callback to end a run after a complete generation."""
+
+
+def _evolve(
+    agent: Agent, root: Path, generations: int, quiet: bool, stop_after: int | None = None
+) -> None:
+    """Run to ``generations`` with the run directory's reporters, stopping early after
+    generation ``stop_after`` or on SIGINT (then :class:`RunStopped`)."""
+    if stop_after is not None and stop_after < 1:
+        raise CLIError(f"--stop-after must be >= 1, got {stop_after}")
     target = generations
     progress = Progress(target, agent.state.generation, not quiet)
     start = time.perf_counter()
     board = TensorBoardLogger(root / "tensorboard")
-    try:
-        result = agent.run(target, callbacks=[RunDirectory(root), board, progress])
-    finally:
-        progress.close()
-        board.close()
+    with _Interrupt() as interrupt:
+
+        def stop(agent: Agent, stats: Stats) -> None:
+            gen = agent.state.generation
+            if interrupt.requested or (stop_after is not None and gen >= stop_after):
+                raise _StopRun
+
+        try:
+            result = agent.run(target, callbacks=[RunDirectory(root), board, progress, stop])
+        except _StopRun:
+            result = None
+        except KeyboardInterrupt:
+            raise RunStopped(root, agent.state.generation, target, interrupted=True) from None
+        finally:
+            progress.close()
+            board.close()
+    if result is None:
+        raise RunStopped(root, agent.state.generation, target, interrupted=interrupt.requested)
     champ = result.champion
     print(
         f"{agent.state.generation} generations in {time.perf_counter() - start:.1f} s; "
@@ -233,23 +332,38 @@ def _evolve(agent: Agent, root: Path, generations: int, quiet: bool) -> None:
     )
 
 
+class RunStopped(Exception):
+    """A run stopped before its planned length: by ``--stop-after`` (exit 0) or SIGINT (exit
+    130). The checkpoint of the last complete generation is on disk."""
+
+    def __init__(self, root: Path, generation: int, target: int, interrupted: bool) -> None:
+        super().__init__(
+            f"stopped after generation {generation} of {target}; resume with: "
+            f"torchagent resume {root}"
+        )
+        self.interrupted = interrupted
+
+
 def cmd_run(args: argparse.Namespace) -> None:
     spec = _load_spec(args.problem)
-    overrides: dict[str, Any] = {}
-    for item in args.set or []:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise CLIError(f"--set expects key=value, got {item!r}")
-        overrides[key.strip()] = parse_value(key.strip(), value.strip())
+    file_config: dict[str, Any] = {}
+    file_settings: dict[str, Any] = {}
+    if args.config is not None:
+        file_config, file_settings = read_config_file(args.config)
+    overrides, set_settings = split_overrides(args.set or [], spec)
     if args.pop_size is not None:
         overrides["population_size"] = args.pop_size
     if args.generations is not None:
         overrides["generations"] = args.generations
     if args.scenarios is not None:
-        overrides["scenarios"] = args.scenarios
+        set_settings["scenarios"] = args.scenarios
     if args.full_evaluation:
-        overrides["progressive"] = False
-    config = resolve_config(spec.config, args.config, overrides)
+        set_settings["progressive"] = False
+    config = resolve_config(spec.config, file_config, overrides)
+    try:
+        settings = spec.check_settings({**file_settings, **set_settings})
+    except ValueError as err:
+        raise CLIError(str(err)) from None
     root = args.run_dir or Path("runs") / f"{spec.name}-seed{args.seed}"
     if root.exists() and any(root.iterdir()):
         raise CLIError(
@@ -257,57 +371,77 @@ def cmd_run(args: argparse.Namespace) -> None:
             f"'torchagent resume {root}' or choose another --run-dir"
         )
     run_settings = {"problem": spec.name, "seed": args.seed}
-    problem = _make_problem(spec, config, args.device)
-    if hasattr(problem, "progress") and "Box2D" in _env_entry_point(spec.name):
+    problem = _make_problem(spec, settings, args.device)
+    if hasattr(problem, "progress") and "Box2D" in _env_entry_point(spec):
         problem.progress = not args.quiet  # long evaluations: a bar over the rounds
     agent = Agent(problem, config, seed=args.seed)
     root.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(root / "config.toml", config_toml(run_settings, config))
-    _evolve(agent, root, config.generations, args.quiet)
+    atomic_write_text(root / "config.toml", config_toml(run_settings, settings, config))
+    _evolve(agent, root, config.generations, args.quiet, args.stop_after)
 
 
-def _read_run(root: Path) -> tuple[Any, AgentConfig, int]:
-    """(problem spec, config, seed) of the run directory ``root``, from its config.toml."""
+@dataclasses.dataclass
+class RunSettings:
+    """What a run directory's ``config.toml`` says."""
+
+    spec: ProblemSpec
+    settings: dict[str, Any]
+    config: AgentConfig
+    seed: int
+
+    def problem(self) -> Problem:
+        return _make_problem(self.spec, self.settings)
+
+
+def _read_run(root: Path) -> RunSettings:
+    """The settings of the run directory ``root``, from its config.toml."""
     if not root.is_dir():
         raise CLIError(f"no run directory at {root}")
     try:
-        settings = tomllib.loads((root / "config.toml").read_text())
+        data = tomllib.loads((root / "config.toml").read_text())
     except (OSError, tomllib.TOMLDecodeError) as err:
         raise CLIError(f"{root}: cannot read config.toml ({err})") from None
-    name = settings.get("run", {}).get("problem")
+    run = data.get("run", {})
+    name = run.get("problem") if isinstance(run, dict) else None
     if not isinstance(name, str):
         raise CLIError(f"{root}/config.toml has no [run] problem")
-    seed = settings["run"].get("seed", 0)
+    seed = run.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise CLIError(f"{root}/config.toml: [run] seed must be an integer, got {seed!r}")
-    return _load_spec(name), resolve_config({}, None, settings.get("config", {})), seed
+    spec = _load_spec(name)
+    table = dict(data.get("config", {}))
+    settings = dict(data.get("problem", {}))
+    if "problem" not in data:  # written before the problem owned its settings
+        moved = {k: table.pop(k) for k in EVALUATION_SETTINGS if k in table}
+        settings = {k: v for k, v in moved.items() if k in spec.settings}
+    try:
+        settings = spec.check_settings(settings)
+    except ValueError as err:
+        raise CLIError(f"{root}/config.toml: {err}") from None
+    return RunSettings(spec, settings, resolve_config({}, table, {}), seed)
 
 
 def cmd_resume(args: argparse.Namespace) -> None:
     root: Path = args.run_dir
-    spec, config, _ = _read_run(root)
-    problem = _make_problem(spec, config)
+    run = _read_run(root)
     try:
-        agent = Agent.resume(root / "checkpoints" / "latest.pt", problem)
+        agent = Agent.resume(root / "checkpoints" / "latest.pt", run.problem())
     except (FileNotFoundError, ValueError) as err:
         raise CLIError(str(err)) from None
     target = args.generations or agent.state.config.generations
-    _evolve(agent, root, target, args.quiet)
+    _evolve(agent, root, target, args.quiet, args.stop_after)
 
 
-def _load_run(root: Path) -> tuple[Any, AgentConfig, int, Any]:
-    """(problem spec, config, seed, EvolutionState) of the run in ``root``, with a
-    champion."""
-    from torchagent.checkpoint import load_checkpoint
-
-    spec, config, seed = _read_run(root)
+def _load_run(root: Path) -> tuple[RunSettings, EvolutionState, Genome]:
+    """The settings, the EvolutionState and the champion of the run in ``root``."""
+    run = _read_run(root)
     try:
         state = load_checkpoint(root / "checkpoints" / "latest.pt")
     except (FileNotFoundError, ValueError) as err:
         raise CLIError(str(err)) from None
     if state.champion is None:
         raise CLIError(f"{root}: the run has no champion yet")
-    return spec, config, seed, state
+    return run, state, state.champion
 
 
 def fresh_seeds(train: Sequence[int], n: int, seed: int) -> list[int]:
@@ -338,16 +472,15 @@ def cmd_eval(args: argparse.Namespace) -> None:
 
     from torchagent.evaluation import EpisodicProblem
 
-    spec, config, seed, state = _load_run(args.run_dir)
-    problem = _make_problem(spec, config)
-    champion = state.champion
+    run, state, champion = _load_run(args.run_dir)
+    spec, problem = run.spec, run.problem()
     if not isinstance(problem, EpisodicProblem):
         ev = problem.evaluate([champion], np.random.default_rng(0), {})
         print(f"{spec.name}: champion fitness {ev.fitness[0]:.6g} (a deterministic task)")
         report = getattr(problem, "report", None)
         if callable(report):  # a problem with its own test (the UAV's unseen angles)
             png: Path = args.png or args.run_dir / "test_angles.png"
-            initial = _best_initial(problem, config, seed)
+            initial = _best_initial(problem, run.config, run.seed)
             for line in report(champion, initial, png):
                 print(line)
             print(f"wrote {png}")
@@ -404,7 +537,7 @@ EXPORTS = {"torchscript": ".pt", "export": ".pt2", "onnx": ".onnx"}
 def cmd_export(args: argparse.Namespace) -> None:
     from torchagent import export
 
-    _, _, _, state = _load_run(args.run_dir)
+    _, _, champion = _load_run(args.run_dir)
     out: Path = args.output or args.run_dir / f"champion{EXPORTS[args.format]}"
     if args.format == "export" and out == args.run_dir / "champion.pt":
         raise CLIError("champion.pt is the run's TorchScript file; choose another --output")
@@ -414,7 +547,7 @@ def cmd_export(args: argparse.Namespace) -> None:
         "onnx": export.export_onnx,
     }[args.format]
     try:
-        path = writer(state.champion, out)
+        path = writer(champion, out)
     except ImportError as err:
         raise CLIError(str(err)) from None
     except (OSError, ValueError, TypeError) as err:
@@ -423,25 +556,29 @@ def cmd_export(args: argparse.Namespace) -> None:
 
 
 def cmd_show(args: argparse.Namespace) -> None:
+    from torchagent.draw import draw_genome
     from torchagent.inspection import describe
-    from torchagent.logging import draw_genome
 
-    _, _, _, state = _load_run(args.run_dir)
-    print(describe(state.champion))
+    _, _, champion = _load_run(args.run_dir)
+    print(describe(champion))
     png: Path = args.png or args.run_dir / "champion.png"
     try:
-        draw_genome(state.champion, png)
+        draw_genome(champion, png)
     except ImportError as err:
         raise CLIError(str(err)) from None
     print(f"topology drawn in {png}")
 
 
 def cmd_problems(args: argparse.Namespace) -> None:
-    from problems import registry
-
     for name in registry.names():
         spec = registry.get(name)
         print(f"{name:24s} {spec.description}")
+
+
+STOP_AFTER_HELP = (
+    "stop once generation K is complete (its checkpoint written), keeping the planned "
+    "length; 'torchagent resume' continues"
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -470,12 +607,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--device", help="where the networks run, e.g. cuda (default: CPU)")
     run.add_argument("--run-dir", type=Path, help="where to write (default runs/NAME-seedS)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--stop-after", type=int, metavar="K", help=STOP_AFTER_HELP)
     run.set_defaults(func=cmd_run)
 
     resume = sub.add_parser("resume", help="continue a run from its latest checkpoint")
     resume.add_argument("run_dir", type=Path)
     resume.add_argument("--generations", type=int, help="total generations to reach")
     resume.add_argument("--quiet", action="store_true")
+    resume.add_argument("--stop-after", type=int, metavar="K", help=STOP_AFTER_HELP)
     resume.set_defaults(func=cmd_resume)
 
     ev = sub.add_parser("eval", help="the champion on fresh episodes: mean and std")
@@ -515,6 +654,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CLIError as err:
         print(f"torchagent: error: {err}", file=sys.stderr)
         return 2
+    except RunStopped as stopped:
+        print(f"torchagent: {stopped}", file=sys.stderr if stopped.interrupted else sys.stdout)
+        return 130 if stopped.interrupted else 0
     except KeyboardInterrupt:
         print("torchagent: interrupted; the latest checkpoint is kept", file=sys.stderr)
         return 130

@@ -2,7 +2,10 @@
 
 Defaults follow the paper where it says and the authors' MATLAB release where it is silent
 (DESIGN.md, "Defaults"). Each field's docstring gives its meaning, range and the paper's
-symbol. Run settings (seed, log directory, device, workers) are not part of it.
+symbol. Run settings (seed, log directory, device, workers) are not part of it, and
+neither are the evaluation settings (scenarios, progressive evaluation, observation
+scaling): those belong to the problem that scores the genomes
+(:class:`torchagent.evaluation.EpisodicProblem`), which records them with the run.
 """
 
 from __future__ import annotations
@@ -18,14 +21,34 @@ ControlledRate = Literal["weight", "add_edge", "add_node", "activation", "memory
 CONTROLLED_RATES: tuple[str, ...] = get_args(ControlledRate)
 """The mutation rates driven by the controller of Eq. 11 (removal rates follow additions)."""
 
+EVALUATION_SETTINGS = ("scenarios", "progressive", "progress_threshold", "scale_observations")
+"""Settings of the problem that scores genomes, not of the algorithm (they were AgentConfig
+fields before torchagent 0.2; naming one here gets an error that says where it went)."""
+
+
+def _refuse_evaluation_settings(names: Any) -> None:
+    moved = sorted(set(names) & set(EVALUATION_SETTINGS))
+    if moved:
+        raise ValueError(
+            f"{', '.join(moved)}: an evaluation setting of the problem, not an AgentConfig "
+            f"field; pass it where the problem is built (e.g. "
+            f"problems.control.make_problem(env_id, {moved[0]}=...), or "
+            f"'torchagent run ... --set {moved[0]}=...')"
+        )
+
 
 @dataclass(frozen=True, kw_only=True)
 class AgentConfig:
     """Every AGENT hyperparameter, validated at construction.
 
     Raises:
-        ValueError: naming the field and its allowed range, for any invalid value.
+        ValueError: naming the field and its allowed range, for any invalid value, or an
+            evaluation setting (``scenarios``, ...) given here instead of to the problem.
     """
+
+    def __new__(cls, *args: Any, **kwargs: Any) -> AgentConfig:
+        _refuse_evaluation_settings(kwargs)  # a clear word before the dataclass' TypeError
+        return super().__new__(cls)
 
     # ----------------------------------------------------------------- population
     population_size: int = 200
@@ -124,21 +147,6 @@ class AgentConfig:
     fitness stalls, and the literal ratio then pins every rate to its upper bound in one
     generation (I_be > I_av already keeps it in (0, 1])."""
 
-    # --------------------------------------------------------------- evaluation
-    scenarios: int = 5
-    """N_s, scenarios (episodes with fixed seeds) per evaluation (IV.A.1); >= 1."""
-    progressive: bool = True
-    """Progressive evaluation (Eq. 13): a genome goes on to the next scenario only if it
-    did well enough on this one; False plays every scenario."""
-    progress_threshold: float = 0.8
-    """The fraction of the best reward F*_j a genome must reach to go on (Eq. 13); its
-    inverse (1.25) applies when F*_j < 0; in (0, 1]."""
-    scale_observations: bool = True
-    """Map each observation dimension with finite bounds to [-1, 1] before the network
-    (``2 (x - low) / (high - low) - 1``); False feeds the raw observations (better where
-    the bounds are far wider than the values, as LunarLander's). Part of the champion's
-    input convention: exports and fine-tuning take observations the same way."""
-
     # ----------------------------------------------------------------- checking
     def __post_init__(self) -> None:
         hints = get_type_hints(type(self))
@@ -187,9 +195,6 @@ class AgentConfig:
         _at_least(self, "improvement_clip", 0.0)
         if not self.alpha_i > 0.0:
             raise ValueError(f"alpha_i must be > 0, got {self.alpha_i}")
-        _at_least(self, "scenarios", 1)
-        if not 0.0 < self.progress_threshold <= 1.0:
-            raise ValueError(f"progress_threshold must be in (0, 1], got {self.progress_threshold}")
 
     # ------------------------------------------------------------------- helpers
     @property
@@ -214,6 +219,7 @@ class AgentConfig:
         Raises:
             ValueError: an unknown field name or an invalid value.
         """
+        _refuse_evaluation_settings(changes)
         unknown = sorted(set(changes) - {f.name for f in fields(self)})
         if unknown:
             raise ValueError(f"unknown AgentConfig field(s): {', '.join(unknown)}")
@@ -229,6 +235,7 @@ class AgentConfig:
         Raises:
             ValueError: an unknown field name or an invalid value.
         """
+        _refuse_evaluation_settings(data)
         unknown = sorted(set(data) - {f.name for f in fields(cls)})
         if unknown:
             raise ValueError(f"unknown AgentConfig field(s): {', '.join(unknown)}")

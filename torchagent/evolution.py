@@ -32,7 +32,7 @@ from torchagent.config import AgentConfig
 from torchagent.genome import Genome
 from torchagent.innovation import InnovationRegistry
 from torchagent.operators import MutationRates, crossover, initial_population, mutate
-from torchagent.problem import Evaluation, FitnessFn, Problem
+from torchagent.problem import Evaluation, FitnessFn, Problem, problem_settings
 from torchagent.state import EvolutionState, fitness_of
 
 Stats = dict[str, Any]
@@ -95,6 +95,7 @@ class Agent:
             n_outputs=n_outputs,
             registry=InnovationRegistry(n_inputs, n_outputs),
             rng=np.random.default_rng(seed),
+            problem_settings=problem_settings(problem),
             seed_genome=seed_genome,
         )
 
@@ -103,7 +104,7 @@ class Agent:
         """An agent that continues from ``state`` (e.g. one loaded from a checkpoint).
 
         Raises:
-            ValueError: the problem's sizes differ from the state's.
+            ValueError: the problem's sizes or evaluation settings differ from the state's.
         """
         agent = cls(problem, state.config, n_inputs=state.n_inputs, n_outputs=state.n_outputs)
         if isinstance(problem, Problem) and (problem.n_inputs, problem.n_outputs) != (
@@ -113,6 +114,20 @@ class Agent:
             raise ValueError(
                 f"the problem has {problem.n_inputs} inputs and {problem.n_outputs} "
                 f"outputs, the checkpoint {state.n_inputs} and {state.n_outputs}"
+            )
+        settings = problem_settings(problem)
+        if state.problem_settings and settings != state.problem_settings:
+            differ = sorted(
+                k
+                for k in set(settings) | set(state.problem_settings)
+                if settings.get(k) != state.problem_settings.get(k)
+            )
+            raise ValueError(
+                "the problem's evaluation settings differ from the run's: "
+                + ", ".join(
+                    f"{k} = {settings.get(k)!r} (the run: {state.problem_settings.get(k)!r})"
+                    for k in differ
+                )
             )
         agent.state = state
         return agent

@@ -41,6 +41,8 @@ class EvolutionState:
         rng: the run's generator; every random draw goes through it.
         evaluations, episodes, env_steps: cost counters.
         problem_state: opaque plain data a stateful problem keeps across generations.
+        problem_settings: the evaluation settings of the problem the run was started with
+            (its ``settings``; resuming with other settings is refused).
         seed_genome: the genome the initial population copies (None: AGENT's random
             initial topologies, II.B).
         new_evaluated: genomes evaluated since the last generation's statistics.
@@ -72,6 +74,7 @@ class EvolutionState:
     episodes: int = 0
     env_steps: int = 0
     problem_state: dict[str, Any] = field(default_factory=dict)
+    problem_settings: dict[str, Any] = field(default_factory=dict)
     seed_genome: Genome | None = None
     new_evaluated: int = 0
     timings: dict[str, float] = field(default_factory=dict)

@@ -19,8 +19,15 @@ from torchagent.problem import EnvFactory, Evaluation
 
 
 class EpisodicProblem:
-    """A batched episodic task as an AGENT :class:`~torchagent.evolution.Problem`, with
+    """A batched episodic task as an AGENT :class:`~torchagent.problem.Problem`, with
     the progressive multi-scenario fitness of Eq. 13.
+
+    The problem owns its evaluation settings (``scenarios``, ``progressive``,
+    ``progress_threshold``, ``scale_observations``): they are how a genome is scored, not
+    how the population evolves, so they are arguments here and not fields of
+    :class:`~torchagent.config.AgentConfig`. :attr:`settings` returns them; the run records
+    them (``config.toml``'s ``[problem]`` table and the checkpoint), and resuming with a
+    problem built with other settings is refused.
 
     ``scenarios`` (N_s) reset seeds are drawn once per run from the run's generator and kept
     in the run's problem state (so in every checkpoint). Progressive mode: every genome
@@ -33,9 +40,11 @@ class EpisodicProblem:
     Args:
         make_env: builds a batched env of a given number of copies.
         observation_space, action_space: the single env's spaces.
-        scenarios: N_s >= 1.
-        progressive: progressive (True) or full evaluation.
-        threshold: the pass ratio (0.8 in the paper).
+        scenarios: N_s, scenarios (episodes with fixed seeds) per evaluation (IV.A.1); >= 1.
+        progressive: progressive evaluation (Eq. 13): a genome goes on to the next scenario
+            only if it did well enough on this one; False plays every scenario.
+        progress_threshold: the fraction of the best reward F*_j a genome must reach to go
+            on (Eq. 13); its inverse (1.25) applies when F*_j < 0; in (0, 1].
         backend, dtype, threads: the PopulationNet settings (``"auto"``: numba on CPU).
         device: where the networks run (None: the CPU); a CUDA device uses the torch
             backend, the environments stay where they are (numpy on the CPU).
@@ -45,8 +54,10 @@ class EpisodicProblem:
             ones, such as the Box2D tasks); off by default.
         compact: let :func:`rollout` stop computing genomes whose episodes have all
             ended (the same fitnesses, less work; off only to measure the difference).
-        scale_observations: map bounded observations to [-1, 1]
-            (:class:`ObservationScaler`); False feeds them raw.
+        scale_observations: map each observation dimension with finite bounds to [-1, 1]
+            (:class:`ObservationScaler`); False feeds the raw observations (better where the
+            bounds are far wider than the values, as LunarLander's). Part of the champion's
+            input convention: exports and fine-tuning take observations the same way.
 
     Raises:
         ValueError: bad spaces or settings.
@@ -60,7 +71,7 @@ class EpisodicProblem:
         *,
         scenarios: int = 5,
         progressive: bool = True,
-        threshold: float = 0.8,
+        progress_threshold: float = 0.8,
         backend: Literal["auto", "torch", "numba"] = "auto",
         dtype: torch.dtype = torch.float32,
         threads: int | None = 1,
@@ -71,18 +82,26 @@ class EpisodicProblem:
         compact: bool = True,
         scale_observations: bool = True,
     ) -> None:
-        if scenarios < 1:
-            raise ValueError(f"scenarios must be >= 1, got {scenarios}")
-        if not 0 < threshold <= 1:
-            raise ValueError(f"threshold must be in (0, 1], got {threshold}")
+        if isinstance(scenarios, bool) or not isinstance(scenarios, (int, np.integer)) or scenarios < 1:
+            raise ValueError(f"scenarios must be an integer >= 1, got {scenarios!r}")
+        for flag, value in (("progressive", progressive), ("scale_observations", scale_observations)):
+            if not isinstance(value, bool):
+                raise ValueError(f"{flag} must be a bool (true/false), got {value!r}")
+        if (
+            isinstance(progress_threshold, bool)
+            or not isinstance(progress_threshold, (int, float))
+            or not 0 < progress_threshold <= 1
+        ):
+            raise ValueError(f"progress_threshold must be in (0, 1], got {progress_threshold!r}")
         self.make_env = make_env
         self.actions = ActionMap(action_space)
         self.observations = ObservationScaler(observation_space, scale_observations)
         self.n_inputs = self.observations.n_inputs
         self.n_outputs = self.actions.n_outputs
-        self.scenarios = scenarios
+        self.scenarios = int(scenarios)
         self.progressive = progressive
-        self.threshold = threshold
+        self.progress_threshold = float(progress_threshold)
+        self.scale_observations = scale_observations
         self.compact = compact
         self.backend = backend
         self.dtype = dtype
@@ -93,6 +112,16 @@ class EpisodicProblem:
         self.max_steps = max_steps
         self.name = name
         self.progress = progress
+
+    @property
+    def settings(self) -> dict[str, Any]:
+        """The evaluation settings this problem was built with (recorded with a run)."""
+        return {
+            "scenarios": self.scenarios,
+            "progressive": self.progressive,
+            "progress_threshold": self.progress_threshold,
+            "scale_observations": self.scale_observations,
+        }
 
     def scenario_seeds(self, rng: np.random.Generator, state: dict[str, Any]) -> list[int]:
         """The run's N_s scenario seeds, drawn from ``rng`` on first use."""
@@ -179,7 +208,7 @@ class EpisodicProblem:
                 episodes += active.size
                 env_steps += out.env_steps
                 best[j] = max(best[j], float(out.returns.max()))
-                active = active[passes(out.returns, best[j], self.threshold)]
+                active = active[passes(out.returns, best[j], self.progress_threshold)]
         state["best_rewards"] = best
         fitness = progressive_fitness(rewards, played, self.scenarios)
         return Evaluation(fitness.tolist(), episodes=episodes, env_steps=env_steps)

@@ -1,0 +1,135 @@
+"""The problems of this repository, as ``torchagent run`` knows them.
+
+Registered through the ``torchagent.problems`` entry point in ``pyproject.toml``
+(:func:`catalog`); :func:`find_gymnasium_env` (entry point ``torchagent.problem_finders``)
+makes any registered Gymnasium env id a problem too. Each spec says which AgentConfig
+fields and which evaluation settings differ from the defaults for its task, and why
+(measured figures are in ``benchmarks/README.md``). Command-line options override both.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from torchagent.problem import Problem
+from torchagent.registry import ProblemSpec
+
+EPISODIC_SETTINGS: dict[str, Any] = {
+    "scenarios": 5,
+    "progressive": True,
+    "progress_threshold": 0.8,
+    "scale_observations": True,
+}
+"""The evaluation settings of every Gymnasium problem, with their defaults (the paper's)."""
+RUN_OPTIONS = ("device",)
+
+
+def _xor() -> Problem:
+    from problems.supervised import XOR
+
+    return XOR()
+
+
+def _uav(**settings: Any) -> Problem:
+    from problems.uav import make_problem
+
+    return make_problem(**settings)
+
+
+def env_spec(
+    name: str,
+    env_id: str,
+    description: str,
+    config: Mapping[str, Any] | None = None,
+    settings: Mapping[str, Any] | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> ProblemSpec:
+    """The spec of Gymnasium env ``env_id`` under ``name``."""
+
+    def make(**kwargs: Any) -> Problem:
+        from problems.control import make_problem
+
+        return make_problem(env_id, env_kwargs=env_kwargs, **kwargs)
+
+    values = {**EPISODIC_SETTINGS, **(settings or {})}
+    return ProblemSpec(name, description, make, config or {}, values, RUN_OPTIONS, env_id)
+
+
+# Where a paper benchmark's default differs from the paper's own settings, and why.
+_PAPER_OVERRIDES: dict[str, dict[str, Any]] = {
+    # Full evaluation: with rewards < 0, one lucky first episode decides too much; the
+    # champions of full runs do better on unseen starts (benchmarks/README.md).
+    "acrobot": {"progressive": False},
+    # Raw observations: LunarLander's bounds (+-10 for the velocities, +-2 pi for the
+    # angle) are far wider than its values, so scaling them to [-1, 1] shrinks most
+    # inputs to ~0.1 (benchmarks/README.md has the figures).
+    "lunar_lander": {"scale_observations": False},
+    "lunar_lander_continuous": {"scale_observations": False},
+}
+
+
+def _paper_specs() -> list[ProblemSpec]:
+    """The paper's Gym benchmarks, with its population sizes and generation counts."""
+    from problems.gym_envs import PAPER_BENCHMARKS
+
+    specs = []
+    for b in PAPER_BENCHMARKS.values():
+        config = {"population_size": b.population_size, "generations": b.generations}
+        kwargs = f" {b.env_kwargs}" if b.env_kwargs else ""
+        description = f"{b.env_id}{kwargs}: {b.description}"
+        settings = _PAPER_OVERRIDES.get(b.name, {})
+        specs.append(env_spec(b.name, b.env_id, description, config, settings, b.env_kwargs))
+    return specs
+
+
+def catalog() -> list[ProblemSpec]:
+    """Every named problem of this repository."""
+    return [
+        ProblemSpec(
+            "xor",
+            "XOR, the classic NEAT check (stateless, so memory is off)",
+            _xor,
+            {"population_size": 150, "generations": 100, "memory": False},
+        ),
+        *_paper_specs(),
+        env_spec(
+            "mountain_car_discrete",
+            "MountainCar-v0",
+            "MountainCar-v0, the discrete-action hill climb",
+            {"population_size": 200, "generations": 50},
+        ),
+        env_spec(
+            "cartpole",
+            "CartPole-v1",
+            "CartPole-v1, balance the pole for 500 steps",
+            {"population_size": 100, "generations": 30},
+        ),
+        env_spec(
+            "pendulum",
+            "Pendulum-v1",
+            "Pendulum-v1, swing up and hold",
+            {"population_size": 200, "generations": 50},
+        ),
+        ProblemSpec(
+            "uav",
+            "UAV-UAV reciprocal collision avoidance, minimum detection range (paper V)",
+            _uav,
+            # Population 100 as in the paper's section V. Memory off: every evaluation is an
+            # episode's first step, where a memory node sees a zero derivative and only
+            # outputs a constant (as for XOR).
+            {"population_size": 100, "generations": 30, "memory": False},
+            {"objective": "max"},
+        ),
+    ]
+
+
+def find_gymnasium_env(name: str) -> ProblemSpec | None:
+    """Any registered Gymnasium env id, with the library's default config."""
+    import gymnasium
+
+    try:
+        gymnasium.spec(name)
+    except Exception:  # gymnasium raises several error types for unknown ids
+        return None
+    return env_spec(name, name, f"Gymnasium env {name}")
