@@ -1,5 +1,6 @@
 """describe / summary: a genome's figures, checked on a hand-built genome whose counts, degrees
-and depths are worked out by hand, and for consistency on random and evolved genomes."""
+and depths are worked out by hand, and on random genomes against counts, longest paths and
+Eq. 12 computed in the test."""
 
 from __future__ import annotations
 
@@ -8,10 +9,8 @@ import json
 import numpy as np
 import pytest
 
-from torchagent.complexity import genome_complexity
 from torchagent.genome import Activation, EdgeGene, Genome, NodeGene
 from torchagent.inspection import describe, summary
-from torchagent.nn import compile_genome
 from torchagent.reference import random_genome
 
 A = Activation
@@ -131,23 +130,65 @@ def test_describe_unevaluated_genome_without_edges() -> None:
     assert text.splitlines()[-1].split() == ["innovation", "source", "target", "weight"]
 
 
-def test_figures_agree_on_random_genomes() -> None:
+def longest_paths(genome: Genome) -> dict[int, int]:
+    """Each node's depth, the longest edge path reaching it, by relaxing every edge until
+    nothing changes (Bellman-Ford on negated lengths; no topological order needed)."""
+    depth = dict.fromkeys(genome.nodes, 0)
+    changed = True
+    while changed:
+        changed = False
+        for e in genome.edges.values():
+            if depth[e.target] < depth[e.source] + 1:
+                depth[e.target] = depth[e.source] + 1
+                changed = True
+    return depth
+
+
+def test_figures_of_random_genomes_match_counts_made_in_the_test() -> None:
     rng = np.random.default_rng(0)
     for _ in range(30):
         genome = random_genome(
             rng, int(rng.integers(1, 6)), int(rng.integers(1, 4)), int(rng.integers(0, 14))
         )
         s = summary(genome)
-        assert sum(s["nodes_by_kind"].values()) == s["n_nodes"] == len(genome.nodes)
-        noninput = s["nodes_by_kind"]["output"] + s["nodes_by_kind"]["hidden"]
-        assert sum(s["activations"].values()) == sum(s["memory"].values()) == noninput
-        assert sum(n["in_degree"] for n in s["nodes"]) == s["n_edges"] == len(genome.edges)
-        assert sum(n["out_degree"] for n in s["nodes"]) == s["n_edges"]
-        assert s["depth"] == compile_genome(genome).n_layers
-        assert s["complexity"] == genome_complexity(genome)
-        depth = {n["id"]: n["depth"] for n in s["nodes"]}
-        for e in s["edges"]:
-            assert depth[e["target"]] > depth[e["source"]]
+        kinds = [n.kind for n in genome.nodes.values()]
+        computed = [n for n in genome.nodes.values() if n.kind in ("output", "hidden")]
+        assert s["n_nodes"] == len(genome.nodes)
+        assert s["nodes_by_kind"] == {
+            k: kinds.count(k) for k in ("input", "bias", "output", "hidden")
+        }
+        assert s["nodes_by_kind"]["input"] == genome.n_inputs
+        assert s["nodes_by_kind"]["output"] == genome.n_outputs
+        assert s["activations"] == {
+            a.label: sum(n.activation is a for n in computed) for a in Activation
+        }
+        assert s["memory"] == {m: sum(n.memory == m for n in computed) for m in (0, 1, 2)}
+        assert s["n_edges"] == len(genome.edges)
+
+        pairs = [(e.source, e.target) for e in genome.edges.values()]
+        d_in = {n: sum(t == n for _, t in pairs) for n in genome.nodes}
+        d_out = {n: sum(src == n for src, _ in pairs) for n in genome.nodes}
+        depth = longest_paths(genome)
+        assert s["depth"] == max(depth.values(), default=0)
+        assert s["nodes"] == [
+            {
+                "id": nid,
+                "kind": node.kind,
+                "activation": None if node.kind in ("input", "bias") else node.activation.label,
+                "memory": None if node.kind in ("input", "bias") else node.memory,
+                "in_degree": d_in[nid],
+                "out_degree": d_out[nid],
+                "depth": depth[nid],
+            }
+            for nid, node in sorted(genome.nodes.items())
+        ]
+        assert s["edges"] == [
+            {"innovation": i, "source": e.source, "target": e.target, "weight": e.weight}
+            for i, e in sorted(genome.edges.items())
+        ]
+        n = len(genome.nodes)  # Eq. 12 written out
+        eq12 = 1 - 1 / n - sum(1 / (d_out[u] * d_in[v]) for u, v in pairs) / n**2
+        assert s["complexity"] == pytest.approx(eq12, rel=1e-12, abs=1e-15)
         text = describe(genome)
         assert len(text.splitlines()) == 9 + 1 + len(genome.nodes) + 3 + len(genome.edges)
 
