@@ -174,7 +174,7 @@ def test_figures_of_random_genomes_match_counts_made_in_the_test() -> None:
             {
                 "id": nid,
                 "kind": node.kind,
-                "activation": None if node.kind in ("input", "bias") else node.activation.label,
+                "activation": None if node.activation is None else node.activation.label,
                 "memory": None if node.kind in ("input", "bias") else node.memory,
                 "in_degree": d_in[nid],
                 "out_degree": d_out[nid],
