@@ -10,13 +10,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from problems import registry, uav
-from problems.uav import UAV, UAVConstants, UAVProblem
+from problems import uav
+from problems.uav import UAV, UAVConstants, UAVProblem, make_problem, success
+from torchagent import registry
 from torchagent.config import AgentConfig
 from torchagent.evolution import Agent
 from torchagent.genome import Genome
+from torchagent.initialization import initial_population
 from torchagent.innovation import InnovationRegistry
-from torchagent.operators import initial_population
+from torchagent.problem import problem_settings
 from torchagent.reference import ReferenceNetwork
 
 TOL = UAV.tolerance
@@ -257,12 +259,37 @@ def test_population_evaluation_matches_reference_evaluator() -> None:
 def test_registry_entry_and_a_short_run() -> None:
     spec = registry.get("uav")
     assert spec.config == {"population_size": 100, "generations": 30, "memory": False}
-    problem = spec.make(scenarios=5, progressive=True, threshold=0.1, device="cpu")
-    assert isinstance(problem, UAVProblem)
+    assert spec.settings == {"objective": "max"}  # the only evaluation setting it takes
+    problem = spec.build()
+    assert isinstance(problem, UAVProblem) and problem.settings == {"objective": "max"}
+    assert problem_settings(spec.build({"objective": "mean"})) == {"objective": "mean"}
     agent = Agent(problem, AgentConfig(population_size=20, generations=2), seed=1)
     result = agent.run()
     assert result.champion.fitness is not None
     assert -UAV.r_penalty <= result.champion.fitness <= -5.144 + TOL
+
+
+def test_make_problem_takes_the_objective_and_records_it() -> None:
+    genomes = random_genomes(12, seed=3)
+    mean = make_problem(objective="mean")
+    assert type(mean.settings) is dict and mean.settings == {"objective": "mean"}
+    expected = -UAVProblem().ranges(genomes).mean(axis=1)
+    fitness = mean.evaluate(genomes, np.random.default_rng(0), {}).fitness
+    np.testing.assert_array_equal(fitness, expected)
+    # The recorded settings rebuild the same problem.
+    rebuilt = make_problem(**mean.settings).evaluate(genomes, np.random.default_rng(0), {})
+    assert rebuilt.fitness == fitness
+    assert UAVProblem("mean").settings == {"objective": "mean"}
+    with pytest.raises(AttributeError):
+        mean.settings = {"objective": "max"}  # type: ignore[misc]
+
+
+@pytest.mark.parametrize(
+    "setting", ["scenarios", "progressive", "threshold", "device", "scale_observations"]
+)
+def test_make_problem_refuses_run_settings_it_does_not_use(setting: str) -> None:
+    with pytest.raises(TypeError, match=setting):
+        make_problem(**{setting: None})  # type: ignore[arg-type]
 
 
 # ------------------------------------------------------------ the test-angle report
@@ -312,14 +339,15 @@ def test_report_plot_replaces_only_on_success(tmp_path: Path) -> None:
 # ------------------------------------------------------------------- bad inputs
 @pytest.mark.parametrize("angles", [[0.0], [190.0], [-10.0], [float("nan")], []])
 def test_bad_angles(angles: list[float]) -> None:
-    with pytest.raises(ValueError, match="angles_deg"):
+    allowed = r"^angles_deg (is empty|must be finite encounter angles in \(0, 180\] degrees)"
+    with pytest.raises(ValueError, match=allowed):
         uav.required_detection_range(constant(), angles)
 
 
 def test_bad_policy_outputs() -> None:
-    with pytest.raises(ValueError, match="shape"):
+    with pytest.raises(ValueError, match=r"last axis of 3, got shape \(1, 1, 2\)$"):
         uav.required_detection_range(lambda x: np.zeros((len(x), 2)), [90.0])
-    with pytest.raises(ValueError, match="shape"):
+    with pytest.raises(ValueError, match=r"returned shape \(1, 2, 3\), expected \(1, 1, 3\)$"):
         uav.required_detection_range(lambda x: np.zeros((len(x) + 1, 3)), [90.0])
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
         uav.required_detection_range(constant(1.5), [90.0])
@@ -327,34 +355,106 @@ def test_bad_policy_outputs() -> None:
         uav.required_detection_range(constant(float("nan")), [90.0])
 
 
-@pytest.mark.parametrize(
-    "call",
-    [
-        lambda: uav.succeeds(90.0, -1.0, (0.5, 0.5, 0.5)),
-        lambda: uav.min_separation(90.0, float("inf"), (0.5, 0.5, 0.5)),
-        lambda: uav.network_inputs(90.0, 0.0),
-        lambda: uav.lead_time(0.0, 90.0),
+RANGES = r"detection ranges must be finite and > 0, got "
+BAD_INPUTS: list[tuple[Callable[[], object], str]] = [
+    (lambda: uav.succeeds(90.0, -1.0, (0.5, 0.5, 0.5)), RANGES + r"\[-1\.\]"),
+    (lambda: uav.min_separation(90.0, float("inf"), (0.5, 0.5, 0.5)), RANGES + r"\[inf\]"),
+    (lambda: uav.network_inputs(90.0, 0.0), RANGES + r"\[0\.\]"),
+    (lambda: uav.lead_time(0.0, 90.0), RANGES + r"\[0\.\]"),
+    (
         lambda: uav.positions(90.0, 5.0, (0.5, 0.5, 0.5), np.array([-1.0])),
+        r"^t must be a non-empty 1-D array of finite times >= 0, got shape \(1,\): \[-1\.\]$",
+    ),
+    (
         lambda: uav.positions(90.0, 5.0, (0.5, 0.5), np.array([1.0])),
+        r"outputs of shape \(3,\), got shapes \(\), \(\) and \(2,\)$",
+    ),
+    (
         lambda: uav.simulate_positions(90.0, 5.0, (0.5, 0.5, 0.5), dt=0.0),
+        r"^dt must be > 0, got 0\.0$",
+    ),
+    (
         lambda: uav.required_detection_ranges(constant(), [90.0], 0),
+        r"^n_policies must be an integer >= 1, got 0$",
+    ),
+    (
         lambda: uav.required_detection_ranges(constant(), [[90.0]], 1),
+        r"^angles_deg must be 1-D, got shape \(1, 1\)$",
+    ),
+    (
         lambda: UAVProblem("median"),  # type: ignore[arg-type]
+        r"^objective must be 'max' or 'mean', got 'median'$",
+    ),
+    (
         lambda: UAVProblem(angles_deg=[200.0]),
-        lambda: UAVConstants(v_min=8.0),
-        lambda: UAVConstants(a_max=0.0),
+        r"^angles_deg must be finite encounter angles in \(0, 180\] degrees .*got \[200\.\]$",
+    ),
+    (lambda: UAVConstants(v_min=8.0), r"^UAVConstants\.v0 must be > v_min = 8\.0, got 8\.0$"),
+    (lambda: UAVConstants(a_max=0.0), r"^UAVConstants\.a_max must be > 0, got 0\.0$"),
+    (
         lambda: UAVConstants(phi_max_deg=90.0),
+        r"^UAVConstants\.phi_max_deg must be in \(0, 90\), got 90\.0$",
+    ),
+    (
         lambda: UAVConstants(r_hi=0.1),
+        r"^UAVConstants\.r_hi must be > d_col = 0\.184, got 0\.1$",
+    ),
+    (
         lambda: UAVConstants(r_penalty=10.0),
+        r"^UAVConstants\.r_penalty must be >= r_hi = 20\.0, got 10\.0$",
+    ),
+    (
         lambda: UAVConstants(segments=511),
+        r"^UAVConstants\.segments must be an even integer >= 2, got 511$",
+    ),
+    (
         lambda: UAVConstants(grid_points=1),
+        r"^UAVConstants\.grid_points must be an integer >= 2, got 1$",
+    ),
+    (
         lambda: UAVConstants(tolerance=float("nan")),
+        r"^UAVConstants\.tolerance must be > 0, got nan$",
+    ),
+    (
         lambda: UAVConstants(segments=512.0),  # type: ignore[arg-type]
+        r"^UAVConstants\.segments must be an integer, got 512\.0$",
+    ),
+    (
         lambda: UAVConstants(v0="8"),  # type: ignore[arg-type]
-    ],
-)
-def test_bad_inputs_raise(call: Callable[[], object]) -> None:
-    with pytest.raises(ValueError):
+        r"^UAVConstants\.v0 must be a number, got '8'$",
+    ),
+]
+
+
+BAD_INPUT_IDS = [
+    "succeeds-range",
+    "min_separation-range",
+    "network_inputs-range",
+    "lead_time-range",
+    "positions-time",
+    "positions-outputs",
+    "simulate-dt",
+    "n_policies",
+    "angles-2d",
+    "objective",
+    "problem-angles",
+    "v_min",
+    "a_max",
+    "phi_max_deg",
+    "r_hi",
+    "r_penalty",
+    "segments-odd",
+    "grid_points",
+    "tolerance",
+    "segments-float",
+    "v0-str",
+]
+
+
+@pytest.mark.parametrize("call, message", BAD_INPUTS, ids=BAD_INPUT_IDS)
+def test_bad_inputs_raise(call: Callable[[], object], message: str) -> None:
+    """Each bad input is refused with a message that names it and what is allowed."""
+    with pytest.raises(ValueError, match=message):
         call()
 
 
@@ -365,8 +465,9 @@ def test_compiled_segment_distance_equals_the_numpy_one(monkeypatch: pytest.Monk
     a, b = rng.normal(0, 5, 400), rng.normal(0, 5, 400)
     a[:3] = 0.0  # every segment of these rows has zero length in x
     b[:3] = 0.0
-    h, g = uav._profiles(64)[0], uav._profiles(64)[2]
-    compiled = uav._min_on_segments(a, b, h, g)
-    monkeypatch.setattr(uav, "jit", lambda fn: None)
-    np.testing.assert_allclose(compiled, uav._min_on_segments(a, b, h, g), rtol=1e-12, atol=0)
+    h, g = success._profiles(64)[0], success._profiles(64)[2]
+    compiled = success._min_on_segments(a, b, h, g)
+    monkeypatch.setattr(success, "jit", lambda fn: None)
+    numpy = success._min_on_segments(a, b, h, g)
+    np.testing.assert_allclose(compiled, numpy, rtol=1e-12, atol=0)
     assert compiled[:3].tolist() == [0.0, 0.0, 0.0]
