@@ -23,7 +23,12 @@ from problems.uav.success import succeeds
 def search_ranges(
     policy: BatchedPolicy, angles_deg: Any, n_policies: int, constants: UAVConstants
 ) -> tuple[np.ndarray, int]:
-    """R* of ``n_policies`` policies at every angle, and the number of policy calls."""
+    """R* of ``n_policies`` policies at every angle (see :func:`required_detection_ranges`),
+    and the number of policy calls (an evaluation's env steps).
+
+    Raises:
+        ValueError: as :func:`required_detection_ranges`.
+    """
     if isinstance(n_policies, bool) or not isinstance(n_policies, int) or n_policies < 1:
         raise ValueError(f"n_policies must be an integer >= 1, got {n_policies!r}")
     angles = check_angles(angles_deg)
