@@ -16,9 +16,13 @@ import time
 
 import numpy as np
 
+from torchagent.config import AgentConfig
+from torchagent.crossover import crossover
 from torchagent.genome import Genome
+from torchagent.initialization import initial_population
 from torchagent.innovation import InnovationRegistry
-from torchagent.operators import MutationRates, crossover, initial_population, mutate
+from torchagent.mutation import MutationRates, mutate
+from torchagent.state import EvolutionState
 
 N_INPUTS, N_OUTPUTS = 6, 3
 POPULATION = 1000
@@ -26,9 +30,31 @@ TARGET_NODES, TARGET_EDGES = 20, 70
 REPEATS = 5
 
 
+def default_rates() -> MutationRates:
+    """The mutation rates of a run's first generation under the default AgentConfig."""
+    config = AgentConfig()
+    state = EvolutionState(
+        config=config,
+        n_inputs=N_INPUTS,
+        n_outputs=N_OUTPUTS,
+        registry=InnovationRegistry(N_INPUTS, N_OUTPUTS),
+        rng=np.random.default_rng(0),
+        rates=config.initial_rates(),
+    )
+    return state.mutation_rates()
+
+
 def grow_population(registry: InnovationRegistry, rng: np.random.Generator) -> list[Genome]:
     """A population whose genomes have about TARGET_NODES nodes and TARGET_EDGES edges."""
-    grow = MutationRates(add_edge=0.05, add_node=0.02, remove_edge=0.0, remove_node=0.0)
+    grow = MutationRates(
+        weight=0.1,
+        add_edge=0.05,
+        add_node=0.02,
+        remove_edge=0.0,
+        remove_node=0.0,
+        activation=0.01,
+        memory=0.01,
+    )
     population = initial_population(POPULATION, N_INPUTS, N_OUTPUTS, registry, rng)
     out: list[Genome] = []
     for g in population:
@@ -66,7 +92,7 @@ def main() -> None:
     edges = statistics.mean(len(g.edges) for g in population)
     print(f"population: {len(population)} genomes, mean {nodes:.1f} nodes, {edges:.1f} edges")
 
-    rates = MutationRates()
+    rates = default_rates()
     fitness = rng.normal(size=len(population)).tolist()
     pairs = rng.integers(len(population), size=(len(population), 2)).tolist()
 

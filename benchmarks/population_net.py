@@ -4,7 +4,7 @@ against looping over the genomes' own :class:`~torchagent.nn.GenomeModule` one b
 A genome-step is one time step of one genome on one environment, so a call of a
 population net over ``B = genomes x envs`` rows is ``B`` genome-steps. The population is
 1000 realistic genomes for an Acrobot-sized task (6 inputs, 3 outputs): AGENT-initialised
-genomes (:func:`~torchagent.operators.initial_genome`, as ``initial_population`` makes
+genomes (:func:`~torchagent.initialization.initial_genome`, as ``initial_population`` makes
 them) grown with the node and edge addition operators until each has 18..22 nodes and
 60..85 edges, memory types drawn as evolution draws them. Each case runs at 1 and 8
 environments per genome for the torch and the numba backend (float32, under
@@ -35,10 +35,11 @@ import numpy as np
 import torch
 
 from torchagent.genome import Genome
+from torchagent.initialization import initial_genome
 from torchagent.innovation import InnovationRegistry
+from torchagent.mutation import add_edges, add_nodes
 from torchagent.nn import compile_genome
 from torchagent.nn.population import Backend, PopulationNet, numba_available, warm_up_numba
-from torchagent.operators import add_edges, add_nodes, initial_genome
 
 N_INPUTS, N_OUTPUTS = 6, 3
 NODES = (18, 22)

@@ -23,9 +23,12 @@ from collections.abc import Callable
 import numpy as np
 
 from torchagent import speciation
+from torchagent.config import AgentConfig
 from torchagent.genome import Genome
+from torchagent.initialization import initial_population
 from torchagent.innovation import InnovationRegistry
-from torchagent.operators import MutationRates, initial_population, mutate
+from torchagent.mutation import MutationRates, mutate
+from torchagent.state import EvolutionState
 
 N_INPUTS, N_OUTPUTS = 6, 3
 SIZES = (200, 2000, 10000)
@@ -34,11 +37,25 @@ REPEATS = 5
 BUDGET_S = {200: 0.02, 2000: 0.5, 10000: 5.0}
 
 
+def default_rates() -> MutationRates:
+    """The mutation rates of a run's first generation under the default AgentConfig."""
+    config = AgentConfig()
+    state = EvolutionState(
+        config=config,
+        n_inputs=N_INPUTS,
+        n_outputs=N_OUTPUTS,
+        registry=InnovationRegistry(N_INPUTS, N_OUTPUTS),
+        rng=np.random.default_rng(0),
+        rates=config.initial_rates(),
+    )
+    return state.mutation_rates()
+
+
 def population(size: int, rng: np.random.Generator) -> list[Genome]:
     """``size`` genomes: the initial population after MUTATION_ROUNDS rounds of mutate."""
     registry = InnovationRegistry(N_INPUTS, N_OUTPUTS)
     genomes = initial_population(size, N_INPUTS, N_OUTPUTS, registry, rng)
-    rates = MutationRates()
+    rates = default_rates()
     for _ in range(MUTATION_ROUNDS):
         genomes = [mutate(g, rates, 0.2, registry, rng) for g in genomes]
     return genomes
@@ -65,10 +82,13 @@ def main() -> None:
         fitness = rng.normal(-100.0, 30.0, size)
         vectors = speciation.count_vectors(genomes)
         tree = speciation.spanning_tree(vectors)
-        niches = speciation.speciate(vectors, fitness, tree=tree)
+        n_niches = AgentConfig(population_size=size).niche_count
+        niches = speciation.speciate(vectors, fitness, n_niches, tree=tree)
         t_count = median_s(lambda: speciation.count_vectors(genomes))  # noqa: B023
         t_tree = median_s(lambda: speciation.spanning_tree(vectors))  # noqa: B023
-        t_spec = median_s(lambda: speciation.speciate(vectors, fitness, tree=tree))  # noqa: B023
+        t_spec = median_s(
+            lambda: speciation.speciate(vectors, fitness, n_niches, tree=tree)  # noqa: B023
+        )
         t_sizes = median_s(
             lambda: speciation.niche_sizes(niches.assignment, fitness, size)  # noqa: B023
         )

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from torchagent.genome import Genome
+from torchagent.initialization import initial_genome
 from torchagent.innovation import InnovationRegistry
-from torchagent.operators import MutationRates, initial_genome, mutate, remove_nodes
+from torchagent.mutation import MutationRates, mutate, remove_nodes
 
 
 def evolved_genomes(

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from torchagent.genome import FORMAT, Activation, EdgeGene, Genome, NodeGene
-from torchagent.graph import creates_cycle, find_cycle, floating_hidden, layers, topological_order
+from torchagent.graph import find_cycle, floating_hidden, layers, topological_order
 
 
 def small_genome() -> Genome:
@@ -143,18 +143,28 @@ def test_file_errors_say_what_is_wrong(tmp_path: Path) -> None:
         Genome.load(bad)
 
 
+def cycle_nodes(nodes: range, edges: list[tuple[int, int]]) -> set[int] | None:
+    """The nodes of the cycle find_cycle reports, after checking it is a closed path of
+    ``edges``; None when it reports none."""
+    cycle = find_cycle(nodes, edges)
+    if cycle is None:
+        return None
+    assert cycle[0] == cycle[-1]
+    assert all(pair in edges for pair in zip(cycle, cycle[1:], strict=False))
+    return set(cycle)
+
+
 def test_graph_helpers_on_a_known_graph() -> None:
     edges = [(0, 3), (1, 7), (7, 3), (7, 4), (0, 4)]
-    assert creates_cycle(edges, (3, 7)) is True  # 7 -> 3 already
-    assert creates_cycle(edges, (0, 7)) is False  # 7 does not reach 0
-    assert creates_cycle(edges, (4, 1)) is True  # 1 -> 7 -> 4 already
-    assert creates_cycle(edges, (4, 4)) is True
+    assert cycle_nodes(range(8), [*edges, (3, 7)]) == {3, 7}  # 7 -> 3 already
+    assert cycle_nodes(range(8), [*edges, (0, 7)]) is None  # 7 does not reach 0
+    assert cycle_nodes(range(8), [*edges, (4, 1)]) == {1, 7, 4}  # 1 -> 7 -> 4 already
+    assert cycle_nodes(range(8), [*edges, (4, 4)]) == {4}
     order = topological_order(range(8), edges)
     assert all(order.index(s) < order.index(t) for s, t in edges)
     depth = layers([0, 1, 2], [3, 4, 7], edges)
     assert depth[7] == 1 and depth[3] == 2 and depth[4] == 2 and depth[0] == 0
     assert find_cycle(range(8), edges) is None
-    assert find_cycle(range(8), [*edges, (4, 1)]) is not None
     assert floating_hidden([7, 9], edges + [(0, 9)]) == [(9, "outgoing")]
     with pytest.raises(ValueError, match="cycle"):
         topological_order(range(8), [*edges, (4, 1)])

@@ -19,15 +19,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from torchagent.crossover import crossover
 from torchagent.genome import Activation, EdgeGene, Genome, NodeGene
+from torchagent.initialization import initial_genome, initial_population
 from torchagent.innovation import InnovationRegistry
-from torchagent.operators import (
+from torchagent.mutation import (
     MutationRates,
     add_edges,
     add_nodes,
-    crossover,
-    initial_genome,
-    initial_population,
     mutate,
     mutate_activations,
     mutate_memory,
@@ -37,6 +36,16 @@ from torchagent.operators import (
 )
 
 MOD, RAMP, SIG = Activation.MOD_SIGMOID, Activation.RAMP, Activation.SIGMOID
+SOME_RATES: dict[str, float] = {
+    "weight": 0.1,
+    "add_edge": 0.007,
+    "add_node": 0.003,
+    "remove_edge": 0.0056,
+    "remove_node": 0.0024,
+    "activation": 0.01,
+    "memory": 0.01,
+}
+"""Valid rates for the tests that need some (every MutationRates field is required)."""
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -389,7 +398,15 @@ def test_remove_node_connects_every_upstream_to_every_downstream_node() -> None:
 def test_remove_node_keeps_reachability_and_untouched_edges() -> None:
     rng = np.random.default_rng(3)
     reg = InnovationRegistry(3, 2)
-    grow = MutationRates(add_edge=0.05, add_node=0.2, remove_edge=0.0, remove_node=0.0)
+    grow = MutationRates(
+        weight=0.1,
+        add_edge=0.05,
+        add_node=0.2,
+        remove_edge=0.0,
+        remove_node=0.0,
+        activation=0.01,
+        memory=0.01,
+    )
     checked = 0
     for _ in range(40):
         g = initial_genome(3, 2, reg, rng)
@@ -701,7 +718,7 @@ def test_observe_refuses_conflicting_numbers_and_registers_nothing() -> None:
 )
 def test_bad_rate_is_refused_naming_the_field(field: str, value: Any) -> None:
     with pytest.raises(ValueError, match=rf"MutationRates\.{field} must be a number in \[0, 1\]"):
-        MutationRates(**{field: value})
+        MutationRates(**{**SOME_RATES, field: value})
 
 
 @pytest.mark.parametrize("sigma", [math.nan, -0.1, math.inf])
@@ -711,7 +728,7 @@ def test_bad_sigma_is_refused_and_nothing_is_lost(sigma: float) -> None:
     g = initial_genome(2, 1, reg, rng)
     before, reg_before, rng_before = g.to_dict(), reg.to_state(), rng.bit_generator.state
     with pytest.raises(ValueError, match="sigma must be a finite number >= 0"):
-        mutate(g, MutationRates(), sigma, reg, rng)
+        mutate(g, MutationRates(**SOME_RATES), sigma, reg, rng)
     with pytest.raises(ValueError, match="sigma must be a finite number >= 0"):
         initial_population(3, 2, 1, reg, rng, seed_genome=g, sigma=sigma)
     assert g.to_dict() == before
@@ -788,7 +805,7 @@ def test_registry_of_other_sizes_is_refused_by_structural_operators() -> None:
     wrong = InnovationRegistry(3, 1)
     rng = np.random.default_rng(0)
     for call in (
-        lambda: mutate(g, MutationRates(), 0.2, wrong, rng),
+        lambda: mutate(g, MutationRates(**SOME_RATES), 0.2, wrong, rng),
         lambda: add_edges(g, 0.5, wrong, rng),
         lambda: add_nodes(g, 0.5, wrong, rng),
         lambda: remove_nodes(g, 0.5, wrong, rng),

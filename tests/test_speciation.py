@@ -16,17 +16,17 @@ from typing import Any
 import numpy as np
 import pytest
 
-from torchagent import speciation
+from torchagent.config import AgentConfig
 from torchagent.genome import Activation, EdgeGene, Genome, NodeGene
+from torchagent.initialization import initial_population
 from torchagent.innovation import InnovationRegistry
-from torchagent.operators import MutationRates, initial_population, mutate
+from torchagent.mutation import MutationRates, mutate
 from torchagent.speciation import (
     N_COUNTS,
     count_vectors,
     distance,
     distance_matrix,
     distance_weights,
-    niche_count,
     niche_sizes,
     spanning_tree,
     speciate,
@@ -135,9 +135,9 @@ ALPHAS = [(0.5, 0.5), (0.25, 1.5), (2.0, 0.5), (1.0, 0.0), (0.0, 1.0)]
 def prim_path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
     """Run a test through both Prim implementations (matrix and row by row)."""
     if request.param == "rows":
-        monkeypatch.setattr(speciation, "DENSE_MAX", 1)
+        monkeypatch.setattr("torchagent.speciation.tree.DENSE_MAX", 1)
     else:
-        monkeypatch.setattr(speciation, "DENSE_MAX", 10**6)
+        monkeypatch.setattr("torchagent.speciation.tree.DENSE_MAX", 10**6)
     return str(request.param)
 
 
@@ -199,7 +199,15 @@ def test_count_vectors_match_brute_force_on_evolved_genomes() -> None:
     rng = np.random.default_rng(3)
     registry = InnovationRegistry(6, 3)
     genomes = initial_population(40, 6, 3, registry, rng)
-    grow = MutationRates(add_edge=0.05, add_node=0.05, activation=0.2)
+    grow = MutationRates(
+        weight=0.1,
+        add_edge=0.05,
+        add_node=0.05,
+        remove_edge=0.0056,
+        remove_node=0.0024,
+        activation=0.2,
+        memory=0.01,
+    )
     for _ in range(3):
         genomes = [mutate(g, grow, 0.2, registry, rng) for g in genomes]
     v = count_vectors(genomes)
@@ -344,7 +352,7 @@ def test_both_prim_paths_agree_on_a_realistic_population(monkeypatch: pytest.Mon
     genomes = initial_population(300, 6, 3, registry, rng)
     v = count_vectors(genomes)
     dense = spanning_tree(v)
-    monkeypatch.setattr(speciation, "DENSE_MAX", 1)
+    monkeypatch.setattr("torchagent.speciation.tree.DENSE_MAX", 1)
     rows = spanning_tree(v)
     assert dense.length == rows.length == kruskal_length(brute_matrix(v, 0.5, 0.5))
     assert np.array_equal(dense.uniqueness(), rows.uniqueness())
@@ -352,40 +360,39 @@ def test_both_prim_paths_agree_on_a_realistic_population(monkeypatch: pytest.Mon
 
 # ------------------------------------------------------------------------- speciate
 def test_niche_count_is_min_ceil_n_over_10_and_8() -> None:
-    # ceil(1/10) = 1, ceil(10/10) = 1, ceil(11/10) = 2, ceil(61/10) = 7, ceil(70/10) = 7,
-    # ceil(71/10) = 8, and from 80 on ceil(N/10) >= 8 is capped at 8.
-    cases = {0: 0, 1: 1, 9: 1, 10: 1, 11: 2, 20: 2, 21: 3, 61: 7, 70: 7, 71: 8, 200: 8, 10**4: 8}
-    assert {n: niche_count(n) for n in cases} == cases
-    for bad in (-1, 2.5, True, "10"):
-        with pytest.raises(ValueError, match="population_size must be an integer >= 0"):
-            niche_count(bad)  # type: ignore[arg-type]
+    # The count a run speciates with. ceil(2/10) = 1, ceil(10/10) = 1, ceil(11/10) = 2,
+    # ceil(61/10) = 7, ceil(70/10) = 7, ceil(71/10) = 8, and from 80 on ceil(N/10) >= 8 is
+    # capped at 8.
+    cases = {2: 1, 9: 1, 10: 1, 11: 2, 20: 2, 21: 3, 61: 7, 70: 7, 71: 8, 200: 8, 10**4: 8}
+    assert {n: AgentConfig(population_size=n).niche_count for n in cases} == cases
 
 
 def test_speciate_hand_example() -> None:
     # FIVE with alpha 0.5: u = A .5, B .5, C 1, D 1.5, E 2, so E then D anchor 2 niches.
     # Distances to E and D (half the unweighted sums above): A 2.5 / 3 -> E (niche 0);
     # B 3 / 2.5 -> D; C 2 / 1.5 -> D.
-    two = speciate(FIVE, n_niches=2)
+    two = speciate(FIVE, None, n_niches=2)
     assert two.anchors.tolist() == [4, 3]
     assert two.assignment.tolist() == [0, 1, 1, 1, 0]
     assert two.uniqueness.tolist() == FIVE_U_HALF
     assert two.members(1).tolist() == [1, 2, 3]
     # Three niches: C (u = 1) anchors the third; A is at 2.5 / 3 / 1.5 from E / D / C and
     # B at 3 / 2.5 / 1, so both join C.
-    three = speciate(FIVE, n_niches=3)
+    three = speciate(FIVE, None, n_niches=3)
     assert three.anchors.tolist() == [4, 3, 2]
     assert three.assignment.tolist() == [2, 2, 2, 1, 0]
     # Weighted (alpha_p 1, alpha_e 0.25): u = A 1, B .5, C .5, D 3, E 1.25, so D then E
     # anchor. A is at 4.5 from D and 1.25 from E; B 3.5 / 2.25; C 3 / 1.75: all join E.
-    w = speciate(FIVE, n_niches=2, alpha_p=1.0, alpha_e=0.25)
+    w = speciate(FIVE, None, n_niches=2, alpha_p=1.0, alpha_e=0.25)
     assert w.anchors.tolist() == [3, 4]
     assert w.assignment.tolist() == [1, 1, 1, 0, 1]
 
 
-def test_speciate_default_niche_count() -> None:
+def test_speciate_fills_a_runs_niche_count() -> None:
     rng = np.random.default_rng(1)
-    for n in (1, 5, 10, 11, 35, 79, 200):
-        niches = speciate(random_vectors(rng, n, high=3))
+    for n in (2, 5, 10, 11, 35, 79, 200):
+        k = AgentConfig(population_size=n).niche_count
+        niches = speciate(random_vectors(rng, n, high=3), None, k)
         assert niches.n_niches == min(math.ceil(n / 10), 8)
         assert sorted(set(niches.assignment.tolist())) == list(range(niches.n_niches))
 
@@ -394,7 +401,7 @@ def test_speciate_ties_are_deterministic() -> None:
     # Column 0 values X 0, Y 2, Z 10 (alpha 0.5): u = X 1, Y 1, Z 4. Z anchors first; X
     # and Y tie on uniqueness, so the fitter one anchors next, else the lower index.
     v = np.array([vec((0, 0, 0)), vec((2, 0, 0)), vec((10, 0, 0))])
-    assert speciate(v, n_niches=2).anchors.tolist() == [2, 0]
+    assert speciate(v, None, n_niches=2).anchors.tolist() == [2, 0]
     assert speciate(v, [1.0, 5.0, 0.0], n_niches=2).anchors.tolist() == [2, 1]
     assert speciate(v, [5.0, 1.0, 0.0], n_niches=2).anchors.tolist() == [2, 0]
     # NaN fitness counts as -inf, below any number.
@@ -403,7 +410,7 @@ def test_speciate_ties_are_deterministic() -> None:
     # u(X) = u(Y) = 2.5 (both at 2.5 from M1). M1 is at 2.5 from X and from Y and M2 at 3
     # from both: on a tie a genome joins the lower-numbered niche.
     v = np.array([vec((p, 0, 0), e00=e) for p, e in [(0, 0), (10, 0), (5, 0), (5, 1)]])
-    niches = speciate(v, n_niches=2)
+    niches = speciate(v, None, n_niches=2)
     assert niches.anchors.tolist() == [0, 1]
     assert niches.assignment.tolist() == [0, 1, 0, 0]
     fitter_y = speciate(v, [0.0, 1.0, 0.0, 0.0], n_niches=2)
@@ -461,9 +468,9 @@ def test_speciate_reuses_a_tree_and_is_deterministic() -> None:
     v = random_vectors(np.random.default_rng(2), 80)
     fitness = np.random.default_rng(3).normal(size=80)
     tree = spanning_tree(v, 0.25, 1.5)
-    a = speciate(v, fitness, alpha_p=0.25, alpha_e=1.5)
-    b = speciate(v, fitness, alpha_p=0.25, alpha_e=1.5, tree=tree)
-    c = speciate(v.copy(), fitness.copy(), alpha_p=0.25, alpha_e=1.5)
+    a = speciate(v, fitness, 8, alpha_p=0.25, alpha_e=1.5)
+    b = speciate(v, fitness, 8, alpha_p=0.25, alpha_e=1.5, tree=tree)
+    c = speciate(v.copy(), fitness.copy(), 8, alpha_p=0.25, alpha_e=1.5)
     for x in (b, c):
         assert np.array_equal(a.assignment, x.assignment)
         assert np.array_equal(a.anchors, x.anchors)
@@ -471,7 +478,7 @@ def test_speciate_reuses_a_tree_and_is_deterministic() -> None:
 
 
 def test_speciate_empty_population() -> None:
-    niches = speciate(np.zeros((0, N_COUNTS), dtype=int))
+    niches = speciate(np.zeros((0, N_COUNTS), dtype=int), None, 0)
     assert niches.n_niches == 0 and niches.assignment.shape == (0,)
 
 
@@ -479,18 +486,18 @@ def test_speciate_bad_inputs() -> None:
     v = FIVE
     for k in (0, 6, -1):
         with pytest.raises(ValueError, match=r"n_niches must be in 1\.\.5 for 5 genomes"):
-            speciate(v, n_niches=k)
+            speciate(v, None, n_niches=k)
     for not_int in (2.0, True):
         with pytest.raises(ValueError, match="n_niches must be an integer"):
-            speciate(v, n_niches=not_int)  # type: ignore[arg-type]
+            speciate(v, None, n_niches=not_int)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match=r"fitness must have shape \(5,\)"):
-        speciate(v, [1.0, 2.0])
+        speciate(v, [1.0, 2.0], 2)
     with pytest.raises(ValueError, match="tree was built from other count vectors"):
-        speciate(v, tree=spanning_tree(v[:4]))
+        speciate(v, None, 2, tree=spanning_tree(v[:4]))
     with pytest.raises(ValueError, match="tree was built from other count vectors"):
-        speciate(v, tree=spanning_tree(v[::-1]))
+        speciate(v, None, 2, tree=spanning_tree(v[::-1]))
     with pytest.raises(ValueError, match="tree was built with alpha_p=0.5, alpha_e=0.5"):
-        speciate(v, alpha_p=1.0, tree=spanning_tree(v))
+        speciate(v, None, 2, alpha_p=1.0, tree=spanning_tree(v))
 
 
 # ----------------------------------------------------------------- bad count vectors
@@ -507,7 +514,7 @@ def test_speciate_bad_inputs() -> None:
     ],
 )
 def test_bad_vectors_raise(vectors: Any, message: str) -> None:
-    for fn in (spanning_tree, distance_matrix, uniqueness, speciate):
+    for fn in (spanning_tree, distance_matrix, uniqueness, lambda v: speciate(v, None, 1)):
         with pytest.raises(ValueError, match=message):
             fn(vectors)
 

@@ -29,9 +29,11 @@ import numpy as np
 
 from torchagent import adaptation, checkpoint, complexity, selection, speciation
 from torchagent.config import AgentConfig
+from torchagent.crossover import crossover
 from torchagent.genome import Genome
+from torchagent.initialization import initial_population
 from torchagent.innovation import InnovationRegistry
-from torchagent.operators import MutationRates, crossover, initial_population, mutate
+from torchagent.mutation import MutationRates, mutate
 from torchagent.problem import Evaluation, FitnessFn, Problem, problem_settings
 from torchagent.state import EvolutionState, fitness_of
 

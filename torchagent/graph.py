@@ -1,6 +1,6 @@
 """Small pure graph helpers over edge lists ``(source, target)``: cycles, topological order,
-layering and floating nodes. They know nothing about genomes, so operators, validation and
-the compiled networks share them."""
+layering and floating nodes. They know nothing about genomes, so validation and the
+compiled networks share them."""
 
 from __future__ import annotations
 
@@ -12,41 +12,6 @@ def _adjacency(edges: Iterable[tuple[int, int]]) -> dict[int, list[int]]:
     for s, t in edges:
         out.setdefault(s, []).append(t)
     return out
-
-
-def creates_cycle(edges: Iterable[tuple[int, int]], test: tuple[int, int]) -> bool:
-    """Whether adding the edge ``test`` to an acyclic edge set would make a cycle, i.e.
-    whether its target already reaches its source (a self-loop counts as a cycle)."""
-    source, target = test
-    if source == target:
-        return True
-    adj = _adjacency(edges)
-    stack, seen = [target], {target}
-    while stack:
-        node = stack.pop()
-        for nxt in adj.get(node, ()):
-            if nxt == source:
-                return True
-            if nxt not in seen:
-                seen.add(nxt)
-                stack.append(nxt)
-    return False
-
-
-def reaches(adj: dict[int, list[int]], start: int, goal: int) -> bool:
-    """Whether ``goal`` is reachable from ``start`` along the adjacency ``adj``."""
-    if start == goal:
-        return True
-    stack, seen = [start], {start}
-    while stack:
-        node = stack.pop()
-        for nxt in adj.get(node, ()):
-            if nxt == goal:
-                return True
-            if nxt not in seen:
-                seen.add(nxt)
-                stack.append(nxt)
-    return False
 
 
 def topological_order(nodes: Iterable[int], edges: Iterable[tuple[int, int]]) -> list[int]:

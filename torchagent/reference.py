@@ -21,7 +21,7 @@ II.A):
 
 This module also holds :func:`random_genome`, a generator of arbitrary valid genomes (skip
 connections, memory nodes, id gaps, edgeless outputs) for tests and benchmarks: it stresses
-evaluators and is not the evolutionary initialisation of ``operators``.
+evaluators and is not the evolutionary initialisation of ``initialization``.
 """
 
 from __future__ import annotations

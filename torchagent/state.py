@@ -11,7 +11,7 @@ import numpy as np
 from torchagent.config import AgentConfig
 from torchagent.genome import Genome
 from torchagent.innovation import InnovationRegistry
-from torchagent.operators import MutationRates
+from torchagent.mutation import MutationRates
 
 Phase = Literal["init", "stage1", "stage2"]
 

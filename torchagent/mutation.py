@@ -1,15 +1,15 @@
-"""Mutation, crossover and initialization of AGENT genomes (paper sections II.B, II.E, II.F).
+"""Mutation of AGENT genomes (paper section II.F).
 
-Every operator is a pure function: it takes genomes, an explicit ``np.random.Generator`` and,
-where it makes structure, the run's :class:`~torchagent.innovation.InnovationRegistry`, and
-returns a new genome (or the same genome object when nothing fired). Inputs are never
+Every operator is a pure function: it takes a genome, an explicit ``np.random.Generator``
+and, where it makes structure, the run's :class:`~torchagent.innovation.InnovationRegistry`,
+and returns a new genome (or the same genome object when nothing fired). Inputs are never
 changed; unchanged node and edge genes are shared between parent and child, which is safe
 because genes are frozen and is what keeps an operator at a few microseconds.
 
 Rates apply per element, as the paper's "for a given node/edge ... only if r <= mu_t" says:
-per edge for weights, edge removal and node addition, per ordered node pair for edge
-addition, per hidden node for node removal, per non-input node for activation and memory.
-Each operator draws the number of elements hit with one binomial draw and then that many
+per edge for weights, edge removal and node addition, per source node for edge addition,
+per hidden node for node removal, per non-input node for activation and memory. Each
+operator draws the number of elements hit with one binomial draw and then that many
 distinct elements uniformly, which is the same distribution as one Bernoulli draw per
 element but costs one draw when, as usual, nothing fires.
 
@@ -30,42 +30,41 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from itertools import product
-from typing import Literal
 
 import numpy as np
 
 from torchagent.genome import ACTIVATIONS, Activation, EdgeGene, Genome, NodeGene
 from torchagent.innovation import InnovationRegistry
 
-Topology = Literal["agent", "minimal"]
-TOPOLOGIES: tuple[str, ...] = ("agent", "minimal")
-
-MEMORY_PROBABILITIES: tuple[float, float, float] = (0.5, 0.25, 0.25)
-"""Probabilities of M = 0, 1, 2 whenever a memory type is drawn (section II.F)."""
-
 
 @dataclass(frozen=True, kw_only=True)
 class MutationRates:
-    """Per-element mutation rates mu_t (section II.F); defaults from the authors' MATLAB
-    release, removal rates at 0.8 x the matching addition rates as the paper says.
+    """Per-element mutation rates mu_t (section II.F), one value per operator of
+    :func:`mutate`.
+
+    It has no defaults of its own: a run's rates start at the ``*_rate`` fields of
+    :class:`~torchagent.config.AgentConfig`, move under the controller of Eq. 11, and the
+    removal rates follow the addition rates by ``removal_factor``
+    (:meth:`EvolutionState.mutation_rates <torchagent.state.EvolutionState.mutation_rates>`).
 
     Raises:
         ValueError: a rate is not a number in [0, 1] (the message names the field).
     """
 
-    weight: float = 0.1
+    weight: float
     """Probability that an edge's weight gets Gaussian noise (Eq. 4); per edge."""
-    add_edge: float = 0.007
-    """Probability that a new edge is tried between an ordered node pair; per node pair."""
-    add_node: float = 0.003
+    add_edge: float
+    """Probability that a source node (input, bias, hidden) gets a new outgoing edge; per
+    source node."""
+    add_node: float
     """Probability that an edge is split by a new hidden node; per edge."""
-    remove_edge: float = 0.0056
-    """Probability that an edge is removed (0.8 x add_edge); per edge."""
-    remove_node: float = 0.0024
-    """Probability that a hidden node is removed (0.8 x add_node); per hidden node."""
-    activation: float = 0.01
+    remove_edge: float
+    """Probability that an edge is removed; per edge."""
+    remove_node: float
+    """Probability that a hidden node is removed; per hidden node."""
+    activation: float
     """Probability that a node's activation is redrawn; per non-input node."""
-    memory: float = 0.01
+    memory: float
     """Probability that a node's memory type is redrawn; per non-input node."""
 
     def __post_init__(self) -> None:
@@ -92,17 +91,6 @@ def _check_sigma(sigma: float, name: str = "sigma") -> None:
         raise ValueError(f"{name} must be a finite number >= 0, got {sigma!r}")
 
 
-def _check_sizes(n_inputs: int, n_outputs: int, registry: InnovationRegistry) -> None:
-    for name, value in (("n_inputs", n_inputs), ("n_outputs", n_outputs)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-    if registry.n_inputs != n_inputs or registry.n_outputs != n_outputs:
-        raise ValueError(
-            f"registry is for {registry.n_inputs} inputs and {registry.n_outputs} outputs, "
-            f"not {n_inputs} and {n_outputs}"
-        )
-
-
 def _check_registry(genome: Genome, registry: InnovationRegistry) -> None:
     # Numbers of a registry for other sizes would mean other nodes: refuse, not misalign.
     if registry.n_inputs != genome.n_inputs or registry.n_outputs != genome.n_outputs:
@@ -110,11 +98,6 @@ def _check_registry(genome: Genome, registry: InnovationRegistry) -> None:
             f"registry is for {registry.n_inputs} inputs and {registry.n_outputs} outputs, "
             f"the genome has {genome.n_inputs} and {genome.n_outputs}"
         )
-
-
-def _check_topology(topology: str) -> None:
-    if topology not in TOPOLOGIES:
-        raise ValueError(f"topology must be one of {', '.join(TOPOLOGIES)}, got {topology!r}")
 
 
 def _pick(rng: np.random.Generator, n: int, rate: float) -> list[int]:
@@ -585,205 +568,3 @@ def mutate(
     if memory:
         g = mutate_memory(g, rates.memory, rng)
     return g
-
-
-# ------------------------------------------------------------------------- crossover
-def crossover(
-    parent_a: Genome,
-    fitness_a: float,
-    parent_b: Genome,
-    fitness_b: float,
-    rng: np.random.Generator,
-) -> Genome:
-    """AGENT crossover (section II.E): one child from two parents.
-
-    Edges are aligned by innovation number; an innovation number that both parents hold
-    with different endpoints (genomes of different registries) counts as unique. A common
-    edge takes the weight of either parent with probability 1/2; node properties (activation,
-    memory) and unique edges come from the fitter parent, so the child has the fitter
-    parent's topology. On equal fitness the fitter parent is picked at random.
-
-    Args:
-        parent_a: one parent.
-        fitness_a: its fitness (higher is better).
-        parent_b: the other parent.
-        fitness_b: its fitness.
-        rng: the random generator.
-
-    Returns:
-        The child, with no fitness.
-
-    Raises:
-        ValueError: the parents have different sizes or a fitness is NaN.
-    """
-    if parent_a.n_inputs != parent_b.n_inputs or parent_a.n_outputs != parent_b.n_outputs:
-        raise ValueError(
-            f"parent_b has {parent_b.n_inputs} inputs and {parent_b.n_outputs} outputs, "
-            f"parent_a {parent_a.n_inputs} and {parent_a.n_outputs}"
-        )
-    for name, f in (("fitness_a", fitness_a), ("fitness_b", fitness_b)):
-        if math.isnan(f):
-            raise ValueError(f"{name} must be a number, got NaN")
-    if fitness_a > fitness_b:
-        fitter, other = parent_a, parent_b
-    elif fitness_b > fitness_a:
-        fitter, other = parent_b, parent_a
-    elif rng.random() < 0.5:
-        fitter, other = parent_a, parent_b
-    else:
-        fitter, other = parent_b, parent_a
-    coins: list[float] = rng.random(len(fitter.edges)).tolist()
-    theirs = other.edges
-    edges: dict[int, EdgeGene] = {}
-    for (innov, e), c in zip(fitter.edges.items(), coins, strict=True):
-        if c < 0.5:
-            o = theirs.get(innov)
-            if o is not None and o.source == e.source and o.target == e.target:
-                e = o
-        edges[innov] = e
-    return Genome(fitter.n_inputs, fitter.n_outputs, fitter.nodes, edges)
-
-
-# -------------------------------------------------------------------- initialization
-def initial_genome(
-    n_inputs: int,
-    n_outputs: int,
-    registry: InnovationRegistry,
-    rng: np.random.Generator,
-    *,
-    topology: Topology = "agent",
-    memory: bool = True,
-) -> Genome:
-    """One genome of the initial population (section II.B).
-
-    Every input and the bias connect to every output with weights from U[-1, 1]; outputs
-    get a random activation and memory type. With ``topology="agent"`` a random number of
-    hidden nodes, Poisson with mean ``sqrt(n_inputs) * n_outputs``, is then inserted one by
-    one, each splitting an edge drawn uniformly from the current edges (so later nodes may
-    split the edges of earlier ones). The paper fixes only the mean of that number; a
-    Poisson count is the natural choice for a count with a given mean and lets genomes range
-    from minimal to a few times the mean. ``n_inputs`` counts observations, not the bias.
-    ``topology="minimal"`` gives NEAT's start, no hidden nodes.
-
-    Args:
-        n_inputs: observation size n_I.
-        n_outputs: output size n_O.
-        registry: the run's innovation registry, for these sizes.
-        rng: the random generator.
-        topology: ``"agent"`` or ``"minimal"``.
-        memory: False for the memory-off ablation: every node gets M = 0.
-
-    Raises:
-        ValueError: a size is not an integer >= 1, the registry is for other sizes, or
-            ``topology`` is unknown.
-    """
-    _check_sizes(n_inputs, n_outputs, registry)
-    _check_topology(topology)
-    n_src = n_inputs + 1
-    outputs = range(n_src, n_src + n_outputs)
-    props: list[list[float]] = rng.random((n_outputs, 2)).tolist()
-    nodes: dict[int, NodeGene] = {i: NodeGene(i, "input") for i in range(n_inputs)}
-    nodes[n_inputs] = NodeGene(n_inputs, "bias")
-    for o, (u_act, u_mem) in zip(outputs, props, strict=True):
-        nodes[o] = NodeGene(o, "output", _activation(u_act), _memory(u_mem) if memory else 0)
-    weights: list[float] = rng.uniform(-1.0, 1.0, n_src * n_outputs).tolist()
-    edges: dict[int, EdgeGene] = {}
-    for (s, t), w in zip(product(range(n_src), outputs), weights, strict=True):
-        innov = registry.edge(s, t)
-        edges[innov] = EdgeGene(s, t, w, innov)
-    if topology == "agent":
-        n_hidden = int(rng.poisson(math.sqrt(n_inputs) * n_outputs))
-        draws: list[list[float]] = rng.random((n_hidden, 5)).tolist()
-        for u_edge, u_act, u_mem, u_w1, u_w2 in draws:
-            keys = list(edges)
-            e = edges[keys[min(int(u_edge * len(keys)), len(keys) - 1)]]
-            k = registry.split(e.source, e.target, nodes)
-            a = registry.edge(e.source, k)
-            b = registry.edge(k, e.target)
-            del edges[e.innovation]
-            nodes[k] = NodeGene(k, "hidden", _activation(u_act), _memory(u_mem) if memory else 0)
-            edges[a] = EdgeGene(e.source, k, 2.0 * u_w1 - 1.0, a)
-            edges[b] = EdgeGene(k, e.target, 2.0 * u_w2 - 1.0, b)
-    return Genome(n_inputs, n_outputs, _sorted_nodes(nodes), _sorted_edges(edges))
-
-
-def initial_population(
-    size: int,
-    n_inputs: int,
-    n_outputs: int,
-    registry: InnovationRegistry,
-    rng: np.random.Generator,
-    *,
-    topology: Topology = "agent",
-    seed_genome: Genome | None = None,
-    memory: bool = True,
-    sigma: float = 0.2,
-) -> list[Genome]:
-    """The initial population (section II.B).
-
-    Without ``seed_genome``, ``size`` genomes of :func:`initial_genome`: with
-    ``topology="agent"`` their hidden-node count is Poisson with mean
-    ``sqrt(n_inputs) * n_outputs``, where n_I = ``n_inputs`` counts the observation inputs
-    and not the bias (the paper's n_I is the number of inputs of the problem). With one (a
-    prescribed start, which the paper allows), the registry observes it, the first member
-    is the seed genome itself (its stored fitness dropped: it was earned elsewhere) and
-    every other member is a copy with every weight perturbed by N(0, sigma^2) (Eq. 4
-    applied to all edges), so the population starts around the prescribed network.
-
-    Args:
-        size: population size N, >= 1.
-        n_inputs: observation size n_I.
-        n_outputs: output size n_O.
-        registry: the run's innovation registry, for these sizes.
-        rng: the random generator.
-        topology: ``"agent"`` or ``"minimal"`` (ignored with a seed genome).
-        seed_genome: a prescribed starting genome of these sizes, or None.
-        memory: False for the memory-off ablation: no node gets M != 0 (a seed genome
-            with memory nodes is refused).
-        sigma: standard deviation of the seed copies' weight perturbation, >= 0.
-
-    Raises:
-        ValueError: ``size`` not an integer >= 1, a size or the registry not matching,
-            unknown ``topology``, negative ``sigma``, or a ``seed_genome`` of other sizes,
-            invalid, with memory nodes while ``memory=False``, or conflicting with the
-            registry's innovation numbers.
-    """
-    if isinstance(size, bool) or not isinstance(size, int) or size < 1:
-        raise ValueError(f"size must be an integer >= 1, got {size!r}")
-    _check_sizes(n_inputs, n_outputs, registry)
-    _check_topology(topology)
-    _check_sigma(sigma)
-    if seed_genome is None:
-        return [
-            initial_genome(n_inputs, n_outputs, registry, rng, topology=topology, memory=memory)
-            for _ in range(size)
-        ]
-    if seed_genome.n_inputs != n_inputs or seed_genome.n_outputs != n_outputs:
-        raise ValueError(
-            f"seed_genome has {seed_genome.n_inputs} inputs and {seed_genome.n_outputs} "
-            f"outputs; expected {n_inputs} and {n_outputs}"
-        )
-    try:
-        seed_genome.validate()
-    except ValueError as err:
-        raise ValueError(f"seed_genome is not a valid genome: {err}") from None
-    if not memory and any(n.memory != 0 for n in seed_genome.nodes.values()):
-        raise ValueError("seed_genome has memory nodes (M != 0) but memory=False")
-    try:
-        registry.observe(seed_genome)
-    except ValueError as err:
-        raise ValueError(f"seed_genome conflicts with the registry: {err}") from None
-    # validate() does not check the key order the operators rely on; build() sorts.
-    first = Genome.build(
-        n_inputs, n_outputs, seed_genome.nodes.values(), seed_genome.edges.values()
-    )
-    old = list(first.edges.values())
-    deltas: list[list[float]] = rng.normal(0.0, sigma, (size - 1, len(old))).tolist()
-    population = [first]
-    for row in deltas:
-        edges = {
-            e.innovation: EdgeGene(e.source, e.target, e.weight + d, e.innovation)
-            for e, d in zip(old, row, strict=True)
-        }
-        population.append(Genome(n_inputs, n_outputs, first.nodes, edges))
-    return population
