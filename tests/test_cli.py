@@ -64,21 +64,71 @@ def test_run_writes_a_self_explaining_run_directory(tmp_path: Path) -> None:
     assert float(rows[-1]["fitness/best_so_far"]) == pytest.approx(champion.fitness)
 
 
-def test_resume_continues_exactly(tmp_path: Path) -> None:
+def _history(run_dir: Path) -> list[dict[str, str]]:
+    """history.csv without its timings (the one thing a resumed run may differ in)."""
+    with (run_dir / "history.csv").open() as fh:
+        return [
+            {k: v for k, v in r.items() if not k.startswith("time/")} for r in csv.DictReader(fh)
+        ]
+
+
+def test_a_run_stopped_early_and_resumed_equals_the_uninterrupted_run(tmp_path: Path) -> None:
     full, part = tmp_path / "full", tmp_path / "part"
-    common = ["--pop-size", "20", "--seed", "2", "--quiet"]
-    assert cli("run", "xor", "--generations", "4", "--run-dir", full, *common).returncode == 0
-    assert cli("run", "xor", "--generations", "2", "--run-dir", part, *common).returncode == 0
-    out = cli("resume", part, "--generations", "4", "--quiet")
+    common = ["--generations", "5", "--pop-size", "20", "--seed", "2", "--quiet"]
+    assert cli("run", "xor", *common, "--run-dir", full).returncode == 0
+    out = cli("run", "xor", *common, "--run-dir", part, "--stop-after", "2")
     assert out.returncode == 0, out.stderr
+    assert f"resume with: torchagent resume {part}" in out.stdout
+    assert len(_history(part)) == 2
+    assert load_checkpoint(part / "checkpoints" / "latest.pt").generation == 2
+    out = cli("resume", part, "--quiet")
+    assert out.returncode == 0, out.stderr
+    assert "5 generations" in out.stdout
+    assert len(_history(full)) == 5
+    assert _history(part) == _history(full)
+    assert (part / "champion.json").read_text() == (full / "champion.json").read_text()
     from torchagent.checkpoint import state_to_data
 
     a = state_to_data(load_checkpoint(full / "checkpoints" / "latest.pt"))
     b = state_to_data(load_checkpoint(part / "checkpoints" / "latest.pt"))
-    # The planned length (Eq. 7's t_max) differs: 4 for one, 2 for the other; align it.
-    a["config"]["generations"] = b["config"]["generations"]
-    assert a["generation"] == b["generation"] == 4
-    assert (part / "history.csv").read_text().count("\n") == 5  # header + 4 generations
+    assert a.pop("timings") is not None and b.pop("timings") is not None
+    assert a == b
+
+
+def test_ctrl_c_finishes_the_generation_and_says_how_to_resume(tmp_path: Path) -> None:
+    """SIGINT mid-run: the generation under way completes and is checkpointed, the process
+    exits 130 with the resume line, and the resumed run equals an uninterrupted one."""
+    import signal
+    import time
+
+    run_dir, full = tmp_path / "int", tmp_path / "full"
+    common = ["--generations", "40", "--pop-size", "30", "--seed", "5", "--quiet"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "torchagent.cli", "run", "xor", *common, "--run-dir", str(run_dir)],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    history = run_dir / "history.csv"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if history.is_file() and history.read_text().count("\n") >= 3:  # 2 generations
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert f"resume with: torchagent resume {run_dir}" in err
+    done = len(_history(run_dir))
+    assert 2 <= done < 40
+    assert load_checkpoint(run_dir / "checkpoints" / "latest.pt").generation == done
+    assert cli("resume", run_dir, "--quiet").returncode == 0
+    assert cli("run", "xor", *common, "--run-dir", full).returncode == 0
+    assert _history(run_dir) == _history(full)
+    assert (run_dir / "champion.json").read_text() == (full / "champion.json").read_text()
 
 
 def test_problems_lists_xor() -> None:
@@ -90,8 +140,14 @@ def test_problems_lists_xor() -> None:
     ("args", "message"),
     [
         (["run", "nosuchproblem"], "unknown problem 'nosuchproblem'"),
-        (["run", "xor", "--set", "nosuchkey=1"], "unknown config key 'nosuchkey'"),
-        (["run", "xor", "--set", "population_size=many"], "expected a int"),
+        (["run", "xor", "--set", "nosuchkey=1"], "unknown --set key 'nosuchkey'"),
+        (["run", "xor", "--set", "population_size=many"], "expected an integer"),
+        (["run", "xor", "--set", "scenarios=3"], "evaluation setting of xor (its settings: none)"),
+        (["run", "xor", "--scenarios", "3"], "problem 'xor' has no evaluation setting scenarios"),
+        (["run", "xor", "--device", "cpu"], "problem 'xor' takes no option device"),
+        (["run", "cartpole", "--set", "scenarios=0"], "scenarios must be an integer >= 1"),
+        (["run", "cartpole", "--set", "progressive=maybe"], "progressive=maybe: expected a bool"),
+        (["run", "xor", "--stop-after", "0"], "--stop-after must be >= 1"),
         (["run", "xor", "--set", "population_size=1"], "population_size"),
         (["run", "xor", "--set", "memory"], "expects key=value"),
         (["resume", "/nonexistent/run"], "no run directory"),
@@ -223,28 +279,35 @@ def test_eval_of_a_uav_run_tests_the_unseen_angles(tmp_path: Path) -> None:
     assert png.read_bytes()[:4] == b"\x89PNG"
 
 
-def test_observation_scaling_is_part_of_the_run_directory(tmp_path: Path) -> None:
-    """``scale_observations`` is written to config.toml, so resume and eval build the
-    problem the champion was evolved on; a config.toml from before the setting means
-    scaled observations; lunar_lander defaults to raw ones."""
-    from problems import registry
-    from torchagent.cli import _make_problem, _read_run
+def test_evaluation_settings_are_part_of_the_run_directory(tmp_path: Path) -> None:
+    """The problem's evaluation settings are written to config.toml's [problem] table, so
+    resume and eval build the problem the champion was evolved on; a config.toml from
+    before that table (the settings under [config]) still reads; lunar_lander defaults to
+    raw observations."""
+    from torchagent import registry
+    from torchagent.cli import _read_run
 
-    assert registry.get("lunar_lander").config["scale_observations"] is False
+    assert registry.get("lunar_lander").settings["scale_observations"] is False
     run_dir = tmp_path / "cp"
-    args = ("--generations", "1", "--pop-size", "8", "--scenarios", "1", "--quiet")
+    args = ("--generations", "1", "--pop-size", "8", "--scenarios", "2", "--quiet")
     out = cli("run", "cartpole", *args, "--set", "scale_observations=false", "--run-dir", run_dir)
     assert out.returncode == 0, out.stderr
-    assert "scale_observations = false" in (run_dir / "config.toml").read_text()
-    spec, config, _ = _read_run(run_dir)
-    problem = _make_problem(spec, config)
+    text = (run_dir / "config.toml").read_text()
+    problem_table = text.split("[problem]")[1].split("[config]")[0]
+    assert "scale_observations = false" in problem_table and "scenarios = 2" in problem_table
+    run = _read_run(run_dir)
+    assert run.settings["scenarios"] == 2 and run.settings["scale_observations"] is False
+    problem = run.problem()
     x = np.array([[1.0, -2.0, 0.1, 3.0]])
     assert problem.observations(x).tolist() == x.tolist()  # raw
-    old = run_dir / "config.toml"
-    old.write_text(old.read_text().replace("scale_observations = false\n", ""))
-    spec, config, _ = _read_run(run_dir)
-    assert config.scale_observations is True
-    assert problem.observations(x).tolist() != _make_problem(spec, config).observations(x).tolist()
+    state = load_checkpoint(run_dir / "checkpoints" / "latest.pt")
+    assert state.problem_settings == run.settings
+    assert len(state.problem_state["scenario_seeds"]) == 2
+    # The old layout: no [problem] table, the settings among the config's fields.
+    old = text.replace(problem_table, "\n").replace("[config]\n", "[config]\nscenarios = 2\n")
+    (run_dir / "config.toml").write_text(old)
+    run = _read_run(run_dir)
+    assert run.settings["scenarios"] == 2 and run.settings["scale_observations"] is True
 
 
 def test_fresh_seeds_never_repeat_training_seeds() -> None:

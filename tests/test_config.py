@@ -15,7 +15,6 @@ def test_defaults_are_the_design_table() -> None:
     assert (c.add_edge_rate, c.add_node_rate) == (0.007, 0.003)
     assert (c.tournament_entrants, c.tournament_winners) == (5, 2)
     assert (c.k_d, c.k_i, c.beta_d, c.alpha_i) == (0.1, 0.1, 1.0, 1.1)
-    assert c.scenarios == 5 and c.progress_threshold == 0.8
     # min(ceil(N / 10), 8): 200 -> 8, 30 -> 3, 11 -> 2
     assert c.niche_count == 8
     assert AgentConfig(population_size=30).niche_count == 3
@@ -39,7 +38,6 @@ def test_defaults_are_the_design_table() -> None:
         ({"generations": 2.5}, "generations"),
         ({"memory": 1}, "memory"),
         ({"initial_topology": "full"}, "initial_topology"),
-        ({"progress_threshold": 0.0}, "progress_threshold"),
     ],
 )
 def test_invalid_values_fail_naming_the_field(changes: dict[str, object], field: str) -> None:
@@ -63,6 +61,20 @@ def test_replace_and_dict_round_trip() -> None:
         AgentConfig.from_dict({"pop_size": 3})
     with pytest.raises(ValueError, match="unknown AgentConfig field"):
         c.replace(nope=1)
+
+
+@pytest.mark.parametrize("name", ["scenarios", "progressive", "progress_threshold"])
+def test_evaluation_settings_are_refused_with_where_they_went(name: str) -> None:
+    """They are the problem's settings: AgentConfig refuses them (constructor, replace,
+    from_dict) and the message says where they go, instead of silently ignoring them."""
+    value = {"scenarios": 3, "progressive": False, "progress_threshold": 0.5}[name]
+    message = f"^{name}: an evaluation setting of the problem, not an AgentConfig field"
+    with pytest.raises(ValueError, match=message):
+        AgentConfig(**{name: value})  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=message):
+        AgentConfig().replace(**{name: value})
+    with pytest.raises(ValueError, match=message):
+        AgentConfig.from_dict({"population_size": 20, name: value})
 
 
 def test_every_field_is_documented() -> None:

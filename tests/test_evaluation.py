@@ -24,9 +24,9 @@ from torchagent.evaluation import (
     rollout,
 )
 from torchagent.genome import Genome
+from torchagent.initialization import initial_population
 from torchagent.innovation import InnovationRegistry
 from torchagent.nn.population import PopulationNet
-from torchagent.operators import initial_population
 from torchagent.reference import ReferenceNetwork
 
 
@@ -178,8 +178,12 @@ def test_numba_and_torch_backends_give_the_same_fitness() -> None:
 def test_bad_problem_settings_are_refused() -> None:
     with pytest.raises(ValueError, match="scenarios"):
         make_problem("Acrobot-v1", scenarios=0)
-    with pytest.raises(ValueError, match="threshold"):
-        make_problem("Acrobot-v1", threshold=1.5)
+    with pytest.raises(ValueError, match=r"progress_threshold must be in \(0, 1\], got 1.5"):
+        make_problem("Acrobot-v1", progress_threshold=1.5)
+    with pytest.raises(ValueError, match="progressive must be a bool"):
+        make_problem("Acrobot-v1", progressive="yes")
+    with pytest.raises(TypeError, match="threshold"):
+        make_problem("Acrobot-v1", threshold=0.5)  # the old name is no setting
     problem = make_problem("Acrobot-v1")
     assert isinstance(problem, EpisodicProblem)
     assert (problem.n_inputs, problem.n_outputs) == (6, 3)
@@ -247,10 +251,12 @@ def test_dict_and_tuple_spaces_are_refused_naming_the_space() -> None:
         ActionMap(spaces.Tuple((spaces.Discrete(2), spaces.Discrete(3))))
 
 
-def test_unknown_env_id_says_how_to_list_problems() -> None:
-    from problems import registry
+def test_unknown_env_id_lists_the_known_problems() -> None:
+    from torchagent import registry
 
-    with pytest.raises(ValueError, match="torchagent problems"):
+    with pytest.raises(
+        ValueError, match="unknown problem 'NoSuchEnv-v9'; known problems: .*cartpole"
+    ):
         registry.get("NoSuchEnv-v9")
 
 

@@ -152,27 +152,38 @@ def test_invariants_hold_after_every_generation() -> None:
 
 
 def test_only_new_genomes_are_evaluated() -> None:
+    """No genome is evaluated twice: an unchanged copy (an elite, a child no mutation
+    touched, a crossover that reproduced a parent) keeps its parent's fitness. Weights are
+    continuous, so two genomes with the same structure key (weights included) are copies."""
     calls: list[int] = []
-    seen: dict[tuple[Any, ...], int] = {}
+    seen: set[tuple[Any, ...]] = set()
 
     def fitness(genomes: list[Genome]) -> list[float]:
         calls.append(len(genomes))
-        for g in genomes:
-            assert g.fitness is None
-            key = g.structure_key()
-            seen[key] = seen.get(key, 0) + 1
-        return [float(len(g.edges)) for g in genomes]
+        keys = [g.structure_key() for g in genomes]
+        assert all(g.fitness is None for g in genomes)
+        again = [k for k in keys if k in seen]
+        assert not again, f"{len(again)} of {len(keys)} genomes were evaluated before"
+        assert len(set(keys)) == len(keys), "a genome was evaluated twice in one call"
+        seen.update(keys)
+        return [float(len(g.edges)) + 0.01 * sum(e.weight for e in g.edges) for g in genomes]
 
     # Low mutation rates and no crossover make many unchanged copies.
     config = small_config(crossover_rate=0.0, weight_rate=0.01, weight_rate_min=0.01)
     agent = Agent(fitness, config, seed=1, n_inputs=2, n_outputs=1)
     history = agent.run(5).history
-    assert sum(calls) == agent.state.evaluations
+    assert sum(calls) == agent.state.evaluations == len(seen)
     # The first generation's count includes the initial population.
     assert calls[0] == config.population_size
     assert sum(h["cost/new_evaluated"] for h in history) == agent.state.evaluations
-    # Unchanged copies are not evaluated: far fewer than 2 rounds x N per generation.
-    assert agent.state.evaluations < config.population_size * (1 + 5)
+    # Every genome of the population has been scored, with the score of its structure.
+    for g in agent.state.genomes:
+        assert g.fitness is not None and g.structure_key() in seen
+    # With crossover on, a child equal to a parent is not evaluated either.
+    seen.clear()
+    agent = Agent(fitness, small_config(weight_rate=0.01), seed=2, n_inputs=2, n_outputs=1)
+    agent.run(5)
+    assert agent.state.evaluations == len(seen)
 
 
 def test_statistics_have_the_documented_entries() -> None:

@@ -1,0 +1,135 @@
+"""The package layout: torchagent knows no task, and nothing imports in a circle."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from collections.abc import Container
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("torchagent", "problems")
+
+
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def sources(package: str) -> dict[str, Path]:
+    return {module_name(p): p for p in sorted((ROOT / package).rglob("*.py"))}
+
+
+def _type_checking(node: ast.If) -> bool:
+    test = node.test
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
+
+
+def imports(path: Path, name: str, modules: Container[str] = ()) -> set[str]:
+    """Every module ``path`` imports, at module level or inside a function (a lazy import
+    is a dependency too), leaving out ``if TYPE_CHECKING:`` blocks. ``from pkg import x``
+    imports module ``pkg.x`` where that is one of ``modules``, else ``pkg`` itself."""
+    tree = ast.parse(path.read_text())
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found: set[str] = set()
+
+    def visit(node: ast.AST) -> None:
+        if isinstance(node, ast.If) and _type_checking(node):
+            for child in node.orelse:
+                visit(child)
+            return
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
+                base = f"{anchor}.{base}" if base else anchor
+            for a in node.names:
+                found.add(f"{base}.{a.name}" if f"{base}.{a.name}" in modules else base)
+        for child in ast.iter_child_nodes(node):
+            visit(child)
+
+    visit(tree)
+    return found
+
+
+def graph() -> dict[str, set[str]]:
+    """Edges between this repository's modules. Importing ``a.b.c`` runs ``a`` and ``a.b``
+    first, but that parent edge is Python's, not the code's, and is left out."""
+    modules: dict[str, Path] = {}
+    for package in PACKAGES:
+        modules.update(sources(package))
+    edges: dict[str, set[str]] = {}
+    for name, path in modules.items():
+        edges[name] = {m for m in imports(path, name, modules) if m in modules and m != name}
+    return edges
+
+
+def test_no_module_of_torchagent_imports_problems() -> None:
+    offenders = {
+        name: sorted(m for m in imports(path, name) if m.split(".")[0] == "problems")
+        for name, path in sources("torchagent").items()
+    }
+    assert {k: v for k, v in offenders.items() if v} == {}
+
+
+def test_import_torchagent_loads_no_module_of_problems() -> None:
+    code = (
+        "import sys, pkgutil, importlib, torchagent\n"
+        "for m in pkgutil.walk_packages(torchagent.__path__, 'torchagent.'):\n"
+        "    importlib.import_module(m.name)\n"
+        "print(sorted(n for n in sys.modules if n == 'problems' or n.startswith('problems.')))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
+
+
+def find_cycles(edges: dict[str, set[str]]) -> list[list[str]]:
+    """The cycles a depth-first walk meets (empty exactly when the graph has none)."""
+    cycles: list[list[str]] = []
+    state: dict[str, int] = {}  # 1: on the stack, 2: done
+    stack: list[str] = []
+
+    def visit(node: str) -> None:
+        state[node] = 1
+        stack.append(node)
+        for nxt in sorted(edges.get(node, ())):
+            if state.get(nxt) == 1:
+                cycles.append(stack[stack.index(nxt) :] + [nxt])
+            elif nxt not in state:
+                visit(nxt)
+        stack.pop()
+        state[node] = 2
+
+    for node in sorted(edges):
+        if node not in state:
+            visit(node)
+    return cycles
+
+
+def test_no_import_cycle() -> None:
+    edges = graph()
+    assert "torchagent.evolution" in edges["torchagent.cli"]  # the graph sees real edges
+    assert "torchagent.checkpoint" in edges["torchagent.evolution"]  # `from pkg import mod`
+    assert find_cycles(edges) == []
+    packages: dict[str, set[str]] = {}
+    for source, targets in edges.items():
+        packages.setdefault(source.split(".")[0], set()).update(t.split(".")[0] for t in targets)
+    assert find_cycles({k: v - {k} for k, v in packages.items()}) == []
+
+
+def test_the_cycle_check_finds_a_cycle(tmp_path: Path) -> None:
+    (tmp_path / "a.py").write_text("def f():\n    from b import g\n")
+    (tmp_path / "b.py").write_text("import a\n")
+    assert imports(tmp_path / "a.py", "a") == {"b"}
+    assert imports(tmp_path / "b.py", "b") == {"a"}
+    assert find_cycles({"a": {"b"}, "b": {"a"}}) == [["a", "b", "a"]]
+    assert find_cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) != []
+    assert find_cycles({"a": {"b", "c"}, "b": {"c"}, "c": set()}) == []
