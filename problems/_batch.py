@@ -1,6 +1,8 @@
-"""Checks shared by the batched environments (classic control and gymnasium.vector):
-which copies a masked reset touches, the one-seed-per-copy rule, and which copies a
-``keep`` retains."""
+"""Checks shared by the batched environments (classic control and gymnasium.vector): the
+number of copies, which copies a masked reset touches, the one-seed-per-copy rule, that a
+copy was seeded before an unseeded reset and reset before a step, the actions of a step,
+and which copies a ``keep`` retains. Both batched interfaces raise the same errors with
+the same messages through these."""
 
 from __future__ import annotations
 
@@ -9,11 +11,23 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from gymnasium import spaces
 
 F64 = npt.NDArray[np.float64]
 F32 = npt.NDArray[np.float32]
 Bools = npt.NDArray[np.bool_]
 Ints = npt.NDArray[np.int64]
+
+
+def check_num_envs(num_envs: int) -> int:
+    """``num_envs`` as an int.
+
+    Raises:
+        ValueError: ``num_envs`` is not a positive integer (a bool is not one).
+    """
+    if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
+        raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+    return int(num_envs)
 
 
 def mask_rows(mask: Any, num_envs: int) -> npt.NDArray[np.intp]:
@@ -63,6 +77,68 @@ def check_seeds(
             raise ValueError(f"each seed must be a non-negative int, got {s!r}")
         out.append(int(s))
     return out
+
+
+def check_seeded(rows: npt.NDArray[np.intp], seeded: npt.ArrayLike) -> None:
+    """Checks that every copy in ``rows`` was seeded before (``seeded`` holds one flag per
+    copy), so that an unseeded reset never draws from OS entropy.
+
+    Raises:
+        ValueError: naming the first copies never seeded.
+    """
+    flags = np.asarray(seeded, dtype=np.bool_)
+    unseeded = [int(i) for i in rows if not flags[i]]
+    if unseeded:
+        raise ValueError(
+            f"copies {unseeded[:10]} have never been seeded; pass seed=[one int per env]"
+        )
+
+
+def check_ever_reset(ever_reset: Bools) -> None:
+    """Checks that every copy has been reset (``ever_reset``: one flag per copy).
+
+    Raises:
+        RuntimeError: naming the first copies never reset.
+    """
+    if not ever_reset.all():
+        never = np.flatnonzero(~ever_reset)[:10].tolist()
+        raise RuntimeError(f"copies {never} were never reset; call reset(seed=...) first")
+
+
+def action_error(env_id: str, what: str) -> ValueError:
+    """The error of a step given invalid actions, ``what`` saying how they are invalid."""
+    return ValueError(f"{env_id}: invalid actions, {what}")
+
+
+def check_actions(
+    actions: npt.ArrayLike, space: spaces.Space[Any], num_envs: int, env_id: str
+) -> npt.NDArray[Any]:
+    """One step's actions for ``num_envs`` copies of ``env_id`` whose action space is
+    ``space``, as an array: int64 ``(num_envs,)`` for a ``Discrete`` space, the space's
+    dtype ``(num_envs, *space.shape)`` for a ``Box`` (not clipped: the envs clip as they
+    do alone).
+
+    Raises:
+        ValueError: a wrong shape or dtype, or a discrete action outside the space.
+    """
+    a = np.asarray(actions)
+    if isinstance(space, spaces.Discrete):
+        if a.shape != (num_envs,):
+            raise action_error(env_id, f"expected shape ({num_envs},), got {a.shape}")
+        if a.dtype.kind not in "iu":
+            raise action_error(env_id, f"expected integers, got dtype {a.dtype}")
+        lo, hi = int(space.start), int(space.start) + int(space.n) - 1
+        if a.size and (a.min() < lo or a.max() > hi):
+            bad = a[(a < lo) | (a > hi)][:5].tolist()
+            raise action_error(env_id, f"values must lie in {lo}..{hi}, got {bad}")
+        return a.astype(np.int64)
+    assert isinstance(space, spaces.Box)
+    expected = (num_envs, *space.shape)
+    if a.shape != expected:
+        raise action_error(env_id, f"expected shape {expected}, got {a.shape}")
+    if a.dtype.kind not in "fiu":
+        raise action_error(env_id, f"expected real numbers, got dtype {a.dtype}")
+    return a.astype(space.dtype)
 
 
 def keep_rows(rows: Any, num_envs: int) -> npt.NDArray[np.intp]:

@@ -36,32 +36,15 @@ copy has ended, ``step`` calls no env at all.
 
 Synchronous or asynchronous. ``SyncVectorEnv`` steps the copies one after another in this
 process; ``AsyncVectorEnv`` runs one worker process per copy and pays a pipe round trip per
-copy and step. Measured on the only machine at hand, 2 CPUs shared with other jobs (load
-average 2 to 3), random actions, every copy run to its episode's end before all are reset,
-live env-steps per second:
-
-=====================  ==========  ==========  ==========
-task, copies            sync        async       async/sync
-=====================  ==========  ==========  ==========
-CartPole-v1, 8          61 k        4.0 k       0.07
-LunarLander-v3, 2       12 k        3.5 k       0.30
-LunarLander-v3, 8       22 k        3.8 k       0.17
-BipedalWalker-v3, 2     5.1 k       1.3 k       0.25
-BipedalWalker-v3, 8     4.3 k       0.7 k       0.16
-=====================  ==========  ==========  ==========
-
-One BipedalWalker step took 250 us alone and 370 us through one worker, so a round trip
-cost about 120 us there; with no idle CPU the workers only add that cost, and starting 8
-of them took about 2 s (``forkserver`` imports gymnasium and Box2D in each). Async can
-only pay where workers find idle CPUs and a step outweighs the round trip: Box2D envs
-(a LunarLander step is 50 to 80 us, a BipedalWalker one 200 to 250 us), never the
-classic control tasks (microseconds). So ``asynchronous=None`` picks async for Box2D envs
-(entry point under ``gymnasium.envs.box2d``: LunarLander, BipedalWalker) with at least 2
-copies, at least 4 available CPUs and at most 2 copies per CPU (each copy is a process:
-hundreds of copies would mean hundreds of processes; shard those over a process pool of
-synchronous vectors instead), and sync otherwise; on the 2-CPU machine above that is
-always sync, as measured. The 4-CPU and 2-copies-per-CPU bounds were not measured (no
-idle multi-core machine was available): time both modes on the target machine before
+copy and step, and starting the workers takes a while (``forkserver`` imports gymnasium
+and Box2D in each). With no idle CPU the workers only add that cost, so async can only pay
+where workers find idle CPUs and a step outweighs the round trip: Box2D envs, never the
+classic control tasks (microseconds a step). So ``asynchronous=None`` picks async for
+Box2D envs (entry point under ``gymnasium.envs.box2d``: LunarLander, BipedalWalker) with
+at least 2 copies, at least 4 available CPUs and at most 2 copies per CPU (each copy is a
+process: hundreds of copies would mean hundreds of processes; shard those over a process
+pool of synchronous vectors instead), and sync otherwise. The 4-CPU and 2-copies-per-CPU
+bounds are not measured: time both modes on the target machine before
 relying on the default. The results never depend on the mode, only the speed does.
 
 Workers start with ``forkserver`` where the platform has it, else ``spawn``: never
@@ -91,7 +74,16 @@ import numpy.typing as npt
 from gymnasium import spaces
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
 
-from problems._batch import F64, Bools, check_seeds, mask_rows
+from problems._batch import (
+    F64,
+    Bools,
+    check_actions,
+    check_ever_reset,
+    check_num_envs,
+    check_seeded,
+    check_seeds,
+    mask_rows,
+)
 
 __all__ = [
     "PAPER_BENCHMARKS",
@@ -115,12 +107,6 @@ def _available_cpus() -> int:
 
 def _start_method() -> str:
     return "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-
-
-def _check_num_envs(num_envs: int) -> int:
-    if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
-        raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-    return int(num_envs)
 
 
 def _find_spec(env_id: str) -> gymnasium.envs.registration.EnvSpec:
@@ -188,7 +174,7 @@ class GymVectorEnv:
         spec = _find_spec(env_id)
         self.env_id = env_id
         """The Gymnasium id of the task."""
-        self.num_envs = _check_num_envs(num_envs)
+        self.num_envs = check_num_envs(num_envs)
         """How many copies are stepped together."""
         if env_kwargs is not None and not isinstance(env_kwargs, Mapping):
             raise ValueError(f"env_kwargs must be a mapping, got {env_kwargs!r}")
@@ -293,11 +279,7 @@ class GymVectorEnv:
         self._check_open()
         rows = mask_rows(mask, self.num_envs)
         if seed is None:
-            unseeded = [int(i) for i in rows if not self._seeded[i]]
-            if unseeded:
-                raise ValueError(
-                    f"copies {unseeded[:10]} have never been seeded; pass seed=[one int per env]"
-                )
+            check_seeded(rows, self._seeded)
             per_env: list[int | None] = [None] * self.num_envs
         else:
             per_env = [None] * self.num_envs
@@ -319,29 +301,6 @@ class GymVectorEnv:
             self._seeded[rows] = True
         return self._obs.copy()
 
-    def _action_error(self, what: str) -> ValueError:
-        return ValueError(f"{self.env_id}: invalid actions, {what}")
-
-    def _check_actions(self, actions: npt.ArrayLike) -> npt.NDArray[Any]:
-        a = np.asarray(actions)
-        space = self.action_space
-        if isinstance(space, spaces.Discrete):
-            if a.shape != (self.num_envs,):
-                raise self._action_error(f"expected shape ({self.num_envs},), got {a.shape}")
-            if a.dtype.kind not in "iu":
-                raise self._action_error(f"expected integers, got dtype {a.dtype}")
-            lo, hi = int(space.start), int(space.start) + int(space.n) - 1
-            if a.size and (a.min() < lo or a.max() > hi):
-                bad = a[(a < lo) | (a > hi)][:5].tolist()
-                raise self._action_error(f"values must lie in {lo}..{hi}, got {bad}")
-            return a.astype(np.int64)
-        expected = (self.num_envs, *space.shape)
-        if a.shape != expected:
-            raise self._action_error(f"expected shape {expected}, got {a.shape}")
-        if a.dtype.kind not in "fiu":
-            raise self._action_error(f"expected real numbers, got dtype {a.dtype}")
-        return a.astype(space.dtype)
-
     def step(self, actions: npt.ArrayLike) -> tuple[npt.NDArray[Any], F64, Bools, Bools]:
         """Steps every copy whose episode goes on; ended copies stay frozen (module
         docstring).
@@ -360,10 +319,8 @@ class GymVectorEnv:
             RuntimeError: If some copy was never reset, or if closed.
         """
         self._check_open()
-        if not self._ever_reset.all():
-            never = np.flatnonzero(~self._ever_reset)[:10].tolist()
-            raise RuntimeError(f"copies {never} were never reset; call reset(seed=...) first")
-        a = self._check_actions(actions)
+        check_ever_reset(self._ever_reset)
+        a = check_actions(actions, self.action_space, self.num_envs, self.env_id)
         live = ~(self._terminated | self._truncated)
         reward = np.zeros(self.num_envs, dtype=np.float64)
         if live.all() or (self.asynchronous and live.any()):

@@ -21,9 +21,9 @@ from problems.classic_control import (
     KNOWN_ENV_IDS,
     NumpyClassicControl,
     TorchClassicControl,
-    _scalar_f32_square,
     make_batched,
 )
+from problems.classic_control._float32 import scalar_f32_square
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning", "ignore::DeprecationWarning")
 
@@ -231,7 +231,7 @@ def test_float32_square_equals_numpy_scalar_power() -> None:
     u = np.concatenate([u, near.ravel().astype(np.float32)])
     expected = np.array([np.float32(x) ** 2 for x in u], dtype=np.float32)
     assert (expected != u * u).any(), "powf should differ from u * u somewhere"
-    np.testing.assert_array_equal(_scalar_f32_square(u.copy()), expected)
+    np.testing.assert_array_equal(scalar_f32_square(u.copy()), expected)
 
 
 def _pendulum_return(actions: torch.Tensor, seeds: list[int]) -> torch.Tensor:
@@ -483,9 +483,9 @@ def test_compiled_step_equals_the_python_loop_bit_for_bit(
     ``pow`` on Python floats, as Gymnasium's scalars) on random states (for Acrobot wrapped
     angles and clipped velocities), non-finite values and both flag values: compilation
     must change no bit (no fast-math, no ``pow(x, 2.0)`` turned into ``x * x``)."""
-    from problems import classic_control
+    from problems.classic_control import _physics, acrobot, batched
 
-    physics = classic_control._PHYSICS[task]()
+    physics = batched._PHYSICS[task]()
     rng = np.random.default_rng(0)
     n = 3000
     if task == "Acrobot-v1":
@@ -500,9 +500,9 @@ def test_compiled_step_equals_the_python_loop_bit_for_bit(
     state[:, :4] = np.array([np.nan, 30.0, -50.0, 7.0])[None, :]
     action = rng.integers(0, n_actions, n)
     flag = rng.random(n) < 0.5
-    assert classic_control.jit(classic_control._acrobot_loop) is not None  # numba is here
+    assert _physics.jit(acrobot._acrobot_loop) is not None  # numba is here
     got = physics.np_step(state, flag, action)
-    monkeypatch.setattr(classic_control, "jit", lambda fn: None)  # as without numba
+    monkeypatch.setattr(_physics, "jit", lambda fn: None)  # as without numba
     expected = physics.np_step(state, flag, action)
     for name, ours, theirs in zip(
         ("state", "flag", "obs", "reward", "terminated"), got, expected, strict=True

@@ -317,7 +317,7 @@ def test_auto_mode() -> None:
     assert gym_envs._auto_asynchronous(lander, 8, cpus=16)
     assert gym_envs._auto_asynchronous(walker, 8, cpus=4)
     assert not gym_envs._auto_asynchronous(lander, 1, cpus=16)
-    assert not gym_envs._auto_asynchronous(lander, 2, cpus=2)  # measured: async loses there
+    assert not gym_envs._auto_asynchronous(lander, 2, cpus=2)  # fewer than 4 CPUs
     assert not gym_envs._auto_asynchronous(walker, 10_000, cpus=16)  # a process per copy
     assert not gym_envs._auto_asynchronous(gym.spec("CartPole-v1"), 8, cpus=16)
     with make_vector("CartPole-v1", 4) as vec:
@@ -375,6 +375,7 @@ def test_bad_envs_raise() -> None:
 
 def test_bad_seeds_masks_and_actions_raise(vec_factory: Any) -> None:
     vec = vec_factory("CartPole-v1", 3)
+    ref = _Reference("CartPole-v1", 3)
     with pytest.raises(RuntimeError, match="never reset"):
         vec.step(np.zeros(3, dtype=np.int64))
     with pytest.raises(ValueError, match="never been seeded"):
@@ -388,6 +389,9 @@ def test_bad_seeds_masks_and_actions_raise(vec_factory: Any) -> None:
     with pytest.raises(ValueError, match="non-negative int"):
         vec.reset(seed=[1, 2.5, 3])
     obs = vec.reset(seed=[1, 2, 3])
+    for i, seed in enumerate([1, 2, 3]):
+        ref.reset(i, seed)
+    np.testing.assert_array_equal(obs, np.stack(ref.obs))
     mask = np.array([True, False, True])
     with pytest.raises(ValueError, match=r"got 1 seeds, expected 3 \(or 2, one per masked env\)"):
         vec.reset(seed=[4], mask=mask)
@@ -401,8 +405,11 @@ def test_bad_seeds_masks_and_actions_raise(vec_factory: Any) -> None:
         vec.step(np.zeros(3))
     with pytest.raises(ValueError, match=r"values must lie in 0..1, got \[2\]"):
         vec.step(np.array([0, 2, 1]))
-    # Nothing was lost: the envs still stand where the last good reset left them.
-    np.testing.assert_array_equal(vec.step(np.array([0, 1, 0]))[0].shape, obs.shape)
+    # Nothing was lost: the envs still stand where the last good reset left them, so they
+    # step on as single envs reset with those seeds do.
+    a = np.array([0, 1, 0])
+    _assert_same(vec.step(a), ref.step(a), 0)
+    ref.close()
 
     box = vec_factory("MountainCarContinuous-v0", 2)
     box.reset(seed=[0, 1])
