@@ -1,8 +1,10 @@
 """The AGENT generation (paper sections II and III; DESIGN.md "The generation").
 
-All evolving state lives in one :class:`EvolutionState` of plain data. :class:`Agent` drives
-it with ``ask()`` / ``tell(fitnesses)`` (or ``run()``), each generation being two
-evaluation rounds:
+All of a run's state lives in one :class:`~torchagent.state.EvolutionState` of plain data,
+and the generation is two functions of it, :func:`ask` (reproduce, return the genomes to
+score) and :func:`tell` (take their fitnesses, finish the phase). :class:`Agent` is a thin
+driver: it holds a state and a problem, evaluates what ``ask`` returns, and saves and
+resumes through :mod:`torchagent.checkpoint`. Each generation is two evaluation rounds:
 
 * stage 1: niche sizes adjusted by fitness; inside every niche the elites are kept and the
   rest is bred by adaptive tournament selection, crossover and mutation; the new genomes are
@@ -151,64 +153,13 @@ class Agent:
 
     # ---------------------------------------------------------------- ask / tell
     def ask(self) -> list[Genome]:
-        """The genomes to evaluate next (those without a fitness), after performing the
-        reproduction step of the current phase. Calling it twice without ``tell`` returns
-        the same genomes."""
-        st = self.state
-        if not st.awaiting:
-            t0 = time.perf_counter()
-            phase = st.phase
-            if phase == "init":
-                self._initialise()
-            elif phase == "stage1":
-                self._stage1()
-            else:
-                self._stage2()
-            st.timings[f"reproduce_{phase}"] = time.perf_counter() - t0
-            st.awaiting = True
-        return _unevaluated(st.genomes)
+        """The genomes to evaluate next: :func:`ask` of :attr:`state`."""
+        return ask(self.state)
 
     def tell(self, fitnesses: Sequence[float] | Evaluation) -> Stats | None:
-        """Assign the fitness of the genomes from the last ``ask()`` (same order) and finish
-        the phase. Returns the generation's statistics when a generation completes.
-
-        Raises:
-            RuntimeError: no ``ask()`` is pending.
-            ValueError: the number of fitness values is wrong.
-        """
-        st = self.state
-        if not st.awaiting:
-            raise RuntimeError("tell() called without a pending ask()")
-        pending = _unevaluated(st.genomes)
-        ev = fitnesses if isinstance(fitnesses, Evaluation) else Evaluation(fitnesses)
-        values = [float(v) for v in ev.fitness]
-        if len(values) != len(pending):
-            raise ValueError(f"expected {len(pending)} fitness values, got {len(values)}")
-        scored = {
-            id(g): g.with_fitness(-math.inf if math.isnan(v) else v)
-            for g, v in zip(pending, values, strict=True)
-        }
-        st.genomes = [scored[id(g)] if g.fitness is None else g for g in st.genomes]
-        st.evaluations += len(values)
-        st.episodes += ev.episodes
-        st.env_steps += ev.env_steps
-        st.new_evaluated += len(values)
-        st.awaiting = False
-        t0 = time.perf_counter()
-        phase = st.phase
-        stats: Stats | None = None
-        if phase == "init":
-            self._after_init()
-        elif phase == "stage1":
-            st.phase = "stage2"
-        else:
-            stats = self._after_stage2()
-        if phase != "stage2":  # _after_stage2 times its two parts itself
-            st.timings[f"after_{phase}"] = time.perf_counter() - t0
-        if stats is not None:
-            stats.update({f"time/{k}": v for k, v in st.timings.items()})
-            st.timings = {}
-        return stats
+        """Finish the phase with the fitness of the last ``ask()``: :func:`tell` of
+        :attr:`state`."""
+        return tell(self.state, fitnesses)
 
     def evaluate(self, genomes: Sequence[Genome]) -> Evaluation:
         """Evaluate genomes with the agent's problem."""
@@ -255,218 +206,289 @@ class Agent:
         assert champion is not None
         return RunResult(champion, self.state, history)
 
-    # --------------------------------------------------------------- the phases
-    def _initialise(self) -> None:
-        st, c = self.state, self.state.config
-        st.genomes = initial_population(
-            c.population_size,
-            st.n_inputs,
-            st.n_outputs,
-            st.registry,
-            st.rng,
-            topology=c.initial_topology,
-            seed_genome=st.seed_genome,
-            memory=c.memory,
-            sigma=c.weight_sigma,
-        )
-        st.rates = c.initial_rates()
-        st.n_t, st.n_w = c.tournament_entrants, c.tournament_winners
-        st.tournament_ratio = st.n_w / st.n_t
 
-    def _after_init(self) -> None:
-        st = self.state
-        self._speciate()
-        st.d0 = st.diversity
-        fit = st.fitness
-        st.best_history.append(float(fit.max()))
-        st.mean_history.append(_finite_mean(fit))
-        self._update_champion()
-        st.elite = [False] * len(st.genomes)
-        st.phase = "stage1"
-
-    def _speciate(self) -> np.ndarray:
-        """Speciation (II.C) of the evaluated population, and its diversity D_t (Eq. 6)
-        from the same minimum spanning tree, which also gives the uniqueness (Eq. 3).
-        Returns the count vectors."""
-        st, c = self.state, self.state.config
-        vectors = speciation.count_vectors(st.genomes)
-        tree = speciation.spanning_tree(vectors, c.alpha_p, c.alpha_e)
-        niches = speciation.speciate(
-            vectors, st.fitness, c.niche_count, alpha_p=c.alpha_p, alpha_e=c.alpha_e, tree=tree
-        )
-        st.diversity = tree.length
-        st.niche = [int(k) for k in niches.assignment]
-        st.anchor_vectors = vectors[niches.anchors].tolist()
-        return vectors
-
-    def _stage1(self) -> None:
-        """Niche sizes, elites, tournament selection, crossover, mutation (II.C-II.F)."""
-        st, c = self.state, self.state.config
-        fit = st.fitness
-        assignment = np.asarray(st.niche)
-        n = len(st.genomes)
-        sizes = speciation.niche_sizes(assignment, fit, n, min_size=c.min_niche_size)
-        best = int(np.argmax(fit))
-        rates = st.mutation_rates()
-        new_genomes: list[Genome] = []
-        new_niche: list[int] = []
-        new_elite: list[bool] = []
-        for k in range(len(sizes)):
-            size = int(sizes[k])
-            members = np.flatnonzero(assignment == k)
-            if size == 0 or members.size == 0:
-                continue
-            # Best first; ties keep population order (stable sort) for determinism.
-            ranked = members[np.argsort(-fit[members], kind="stable")]
-            n_elite = min(math.ceil(c.elite_fraction * size), size, ranked.size)
-            elites = [int(i) for i in ranked[:n_elite]]
-            if n_elite == 0 and best in members:  # the population's best is always kept
-                elites = [best]
-            for i in elites:
-                new_genomes.append(st.genomes[i])
-                new_niche.append(k)
-                new_elite.append(True)
-            n_children = size - len(elites)
-            if n_children <= 0:
-                continue
-            pairs = selection.tournament_select(fit[members], st.n_t, st.n_w, n_children, st.rng)
-            for a, b in pairs:
-                pa, pb = st.genomes[members[a]], st.genomes[members[b]]
-                cross = bool(st.rng.random() < c.crossover_rate)
-                new_genomes.append(self._offspring(pa, pb, rates, cross))
-                new_niche.append(k)
-                new_elite.append(False)
-        st.genomes, st.niche, st.elite = new_genomes, new_niche, new_elite
-
-    def _stage2(self) -> None:
-        """Niche champions cross with other niches' champions (II, stage 2)."""
-        st, c = self.state, self.state.config
-        fit = st.fitness
-        assignment = np.asarray(st.niche)
-        niche_ids = sorted(set(st.niche))
-        if len(niche_ids) < 2:
-            return
-        champions = {
-            k: int(np.flatnonzero(assignment == k)[np.argmax(fit[assignment == k])])
-            for k in niche_ids
-        }
-        protected = set(np.flatnonzero(st.elite).tolist()) | set(champions.values())
-        anchor_vectors = np.asarray(st.anchor_vectors, dtype=np.int64)
-        weights = speciation.distance_weights(c.alpha_p, c.alpha_e)  # Eq. 5 as a dot product
-        rates = st.mutation_rates()
-        genomes = list(st.genomes)
-        for k in niche_ids:
-            others = [j for j in niche_ids if j != k]
-            partner = others[int(st.rng.integers(len(others)))]
-            a, b = genomes[champions[k]], genomes[champions[partner]]
-            child = self._offspring(a, b, rates, cross=True)
-            diff = np.abs(anchor_vectors - speciation.count_vectors([child])[0])
-            dists = diff @ weights
-            # The nearest niche with a member that may be replaced.
-            for niche_k in np.argsort(dists, kind="stable"):
-                cand = [
-                    i for i in np.flatnonzero(assignment == niche_k).tolist() if i not in protected
-                ]
-                if cand:
-                    worst = min(cand, key=lambda i: (fitness_of(genomes[i]), -i))
-                    genomes[worst] = child
-                    protected.add(worst)
-                    st.niche[worst] = int(niche_k)
-                    break
-        st.genomes = genomes
-
-    def _offspring(self, a: Genome, b: Genome, rates: MutationRates, cross: bool) -> Genome:
-        """A child of ``a`` and ``b`` (crossover when ``cross``, else a copy of ``a``), then
-        mutated. An unmutated child that equals a parent keeps that parent's fitness, so it
-        is not evaluated again; a mutated one is new."""
-        st, c = self.state, self.state.config
-        base = crossover(a, fitness_of(a), b, fitness_of(b), st.rng) if cross else a
-        child = mutate(
-            base, rates, c.weight_sigma, st.registry, st.rng, memory=c.memory, removal=c.pruning
-        )
-        return _keep_fitness_if_unchanged(child, a, b) if child is base else child
-
-    def _after_stage2(self) -> Stats:
-        """The controllers (III) and the generation's statistics."""
-        st, c = self.state, self.state.config
+# ------------------------------------------------------------ ask / tell
+def ask(st: EvolutionState) -> list[Genome]:
+    """The genomes to evaluate next (those without a fitness), after performing the
+    reproduction step of the current phase. Calling it twice without ``tell`` returns
+    the same genomes."""
+    if not st.awaiting:
         t0 = time.perf_counter()
-        fit = st.fitness
-        st.generation += 1
-        # The next generation's niches, and D_t of the population this generation made.
-        vectors = self._speciate()
-        d_desired = adaptation.desired_diversity(st.d0, st.generation, c.generations, c.beta_d)
-        st.tournament_ratio = adaptation.update_tournament_ratio(
-            st.tournament_ratio,
-            st.diversity,
-            d_desired,
-            c.k_d,
-            bounds=(c.tournament_ratio_min, c.tournament_ratio_max),
-            normalise_by=st.d0 if c.normalise_diversity else None,
-        )
-        st.n_t, st.n_w = adaptation.tournament_pair(
-            st.tournament_ratio,
-            current=(st.n_t, st.n_w),
-            max_entrants=c.max_tournament_entrants,
-        )
-        st.best_history.append(float(fit.max()))
-        st.mean_history.append(_finite_mean(fit))
-        i_be = adaptation.improvement_metric(st.best_history, c.alpha_i)
-        i_av = adaptation.improvement_metric(st.mean_history, c.alpha_i)
-        st.rates = adaptation.update_mutation_rates(
-            st.rates, i_be, i_av, c.k_i, c.rate_bounds(), clip=c.improvement_clip
-        )
-        self._update_champion()
-        st.phase = "stage1"
-        t1 = time.perf_counter()
-        st.timings["speciation_and_controllers"] = t1 - t0
-        stats = self._stats(fit, vectors, d_desired, i_be, i_av)
-        st.timings["statistics"] = time.perf_counter() - t1
-        return stats
+        phase = st.phase
+        if phase == "init":
+            _initialise(st)
+        elif phase == "stage1":
+            _stage1(st)
+        else:
+            _stage2(st)
+        st.timings[f"reproduce_{phase}"] = time.perf_counter() - t0
+        st.awaiting = True
+    return _unevaluated(st.genomes)
 
-    # ------------------------------------------------------------------ helpers
-    def _update_champion(self) -> None:
-        st = self.state
-        fit = st.fitness
-        best = int(np.argmax(fit))
-        if st.champion is None or fit[best] > fitness_of(st.champion):
-            st.champion = st.genomes[best]
 
-    def _stats(
-        self, fit: np.ndarray, vectors: np.ndarray, d_desired: float, i_be: float, i_av: float
-    ) -> Stats:
-        st = self.state
-        finite = fit[np.isfinite(fit)]
-        comp = complexity.population_complexity(st.genomes)
-        best = int(np.argmax(fit))
-        sizes = np.bincount(np.asarray(st.niche), minlength=len(st.anchor_vectors))
-        stats: Stats = {
-            "generation": st.generation,
-            "fitness/best": float(fit.max()),
-            "fitness/mean": _finite_mean(fit),
-            "fitness/median": float(np.median(finite)) if finite.size else -math.inf,
-            "fitness/best_so_far": fitness_of(st.champion) if st.champion else -math.inf,
-            "diversity/mst": st.diversity,
-            "diversity/desired": d_desired,
-            "selection/n_t": st.n_t,
-            "selection/n_w": st.n_w,
-            "selection/ratio": st.tournament_ratio,
-            **{f"rates/{k}": v for k, v in st.rates.items()},
-            "improvement/best": i_be,
-            "improvement/average": i_av,
-            "complexity/champion": float(comp[best]),
-            "complexity/mean": float(comp.mean()),
-            "size/nodes_mean": float(np.mean([len(g.nodes) for g in st.genomes])),
-            "size/edges_mean": float(np.mean([len(g.edges) for g in st.genomes])),
-            "size/hidden_mean": float(np.mean([g.num_hidden for g in st.genomes])),
-            "niches/count": int(np.count_nonzero(sizes)),
-            "niches/sizes": sizes.tolist(),
-            "cost/new_evaluated": st.new_evaluated,
-            "cost/evaluations": st.evaluations,
-            "cost/episodes": st.episodes,
-            "cost/env_steps": st.env_steps,
-        }
-        st.new_evaluated = 0
-        return stats
+def tell(st: EvolutionState, fitnesses: Sequence[float] | Evaluation) -> Stats | None:
+    """Assign the fitness of the genomes from the last ``ask()`` (same order) and finish
+    the phase. Returns the generation's statistics when a generation completes.
+
+    Raises:
+        RuntimeError: no ``ask()`` is pending.
+        ValueError: the number of fitness values is wrong.
+    """
+    if not st.awaiting:
+        raise RuntimeError("tell() called without a pending ask()")
+    pending = _unevaluated(st.genomes)
+    ev = fitnesses if isinstance(fitnesses, Evaluation) else Evaluation(fitnesses)
+    values = [float(v) for v in ev.fitness]
+    if len(values) != len(pending):
+        raise ValueError(f"expected {len(pending)} fitness values, got {len(values)}")
+    scored = {
+        id(g): g.with_fitness(-math.inf if math.isnan(v) else v)
+        for g, v in zip(pending, values, strict=True)
+    }
+    st.genomes = [scored[id(g)] if g.fitness is None else g for g in st.genomes]
+    st.evaluations += len(values)
+    st.episodes += ev.episodes
+    st.env_steps += ev.env_steps
+    st.new_evaluated += len(values)
+    st.awaiting = False
+    t0 = time.perf_counter()
+    phase = st.phase
+    stats: Stats | None = None
+    if phase == "init":
+        _after_init(st)
+    elif phase == "stage1":
+        st.phase = "stage2"
+    else:
+        stats = _after_stage2(st)
+    if phase != "stage2":  # _after_stage2 times its two parts itself
+        st.timings[f"after_{phase}"] = time.perf_counter() - t0
+    if stats is not None:
+        stats.update({f"time/{k}": v for k, v in st.timings.items()})
+        st.timings = {}
+    return stats
+
+
+# --------------------------------------------------------------- the phases
+def _initialise(st: EvolutionState) -> None:
+    c = st.config
+    st.genomes = initial_population(
+        c.population_size,
+        st.n_inputs,
+        st.n_outputs,
+        st.registry,
+        st.rng,
+        topology=c.initial_topology,
+        seed_genome=st.seed_genome,
+        memory=c.memory,
+        sigma=c.weight_sigma,
+    )
+    st.rates = c.initial_rates()
+    st.n_t, st.n_w = c.tournament_entrants, c.tournament_winners
+    st.tournament_ratio = st.n_w / st.n_t
+
+
+def _after_init(st: EvolutionState) -> None:
+    _speciate(st)
+    st.d0 = st.diversity
+    fit = st.fitness
+    st.best_history.append(float(fit.max()))
+    st.mean_history.append(_finite_mean(fit))
+    _update_champion(st)
+    st.elite = [False] * len(st.genomes)
+    st.phase = "stage1"
+
+
+def _speciate(st: EvolutionState) -> np.ndarray:
+    """Speciation (II.C) of the evaluated population, and its diversity D_t (Eq. 6)
+    from the same minimum spanning tree, which also gives the uniqueness (Eq. 3).
+    Returns the count vectors."""
+    c = st.config
+    vectors = speciation.count_vectors(st.genomes)
+    tree = speciation.spanning_tree(vectors, c.alpha_p, c.alpha_e)
+    niches = speciation.speciate(
+        vectors, st.fitness, c.niche_count, alpha_p=c.alpha_p, alpha_e=c.alpha_e, tree=tree
+    )
+    st.diversity = tree.length
+    st.niche = [int(k) for k in niches.assignment]
+    st.anchor_vectors = vectors[niches.anchors].tolist()
+    return vectors
+
+
+def _stage1(st: EvolutionState) -> None:
+    """Niche sizes, elites, tournament selection, crossover, mutation (II.C-II.F)."""
+    c = st.config
+    fit = st.fitness
+    assignment = np.asarray(st.niche)
+    n = len(st.genomes)
+    sizes = speciation.niche_sizes(assignment, fit, n, min_size=c.min_niche_size)
+    best = int(np.argmax(fit))
+    rates = st.mutation_rates()
+    new_genomes: list[Genome] = []
+    new_niche: list[int] = []
+    new_elite: list[bool] = []
+    for k in range(len(sizes)):
+        size = int(sizes[k])
+        members = np.flatnonzero(assignment == k)
+        if size == 0 or members.size == 0:
+            continue
+        # Best first; ties keep population order (stable sort) for determinism.
+        ranked = members[np.argsort(-fit[members], kind="stable")]
+        n_elite = min(math.ceil(c.elite_fraction * size), size, ranked.size)
+        elites = [int(i) for i in ranked[:n_elite]]
+        if n_elite == 0 and best in members:  # the population's best is always kept
+            elites = [best]
+        for i in elites:
+            new_genomes.append(st.genomes[i])
+            new_niche.append(k)
+            new_elite.append(True)
+        n_children = size - len(elites)
+        if n_children <= 0:
+            continue
+        pairs = selection.tournament_select(fit[members], st.n_t, st.n_w, n_children, st.rng)
+        for a, b in pairs:
+            pa, pb = st.genomes[members[a]], st.genomes[members[b]]
+            cross = bool(st.rng.random() < c.crossover_rate)
+            new_genomes.append(_offspring(st, pa, pb, rates, cross))
+            new_niche.append(k)
+            new_elite.append(False)
+    st.genomes, st.niche, st.elite = new_genomes, new_niche, new_elite
+
+
+def _stage2(st: EvolutionState) -> None:
+    """Niche champions cross with other niches' champions (II, stage 2)."""
+    c = st.config
+    fit = st.fitness
+    assignment = np.asarray(st.niche)
+    niche_ids = sorted(set(st.niche))
+    if len(niche_ids) < 2:
+        return
+    champions = {
+        k: int(np.flatnonzero(assignment == k)[np.argmax(fit[assignment == k])]) for k in niche_ids
+    }
+    protected = set(np.flatnonzero(st.elite).tolist()) | set(champions.values())
+    anchor_vectors = np.asarray(st.anchor_vectors, dtype=np.int64)
+    weights = speciation.distance_weights(c.alpha_p, c.alpha_e)  # Eq. 5 as a dot product
+    rates = st.mutation_rates()
+    genomes = list(st.genomes)
+    for k in niche_ids:
+        others = [j for j in niche_ids if j != k]
+        partner = others[int(st.rng.integers(len(others)))]
+        a, b = genomes[champions[k]], genomes[champions[partner]]
+        child = _offspring(st, a, b, rates, cross=True)
+        diff = np.abs(anchor_vectors - speciation.count_vectors([child])[0])
+        dists = diff @ weights
+        # The nearest niche with a member that may be replaced.
+        for niche_k in np.argsort(dists, kind="stable"):
+            cand = [i for i in np.flatnonzero(assignment == niche_k).tolist() if i not in protected]
+            if cand:
+                worst = min(cand, key=lambda i: (fitness_of(genomes[i]), -i))
+                genomes[worst] = child
+                protected.add(worst)
+                st.niche[worst] = int(niche_k)
+                break
+    st.genomes = genomes
+
+
+def _offspring(
+    st: EvolutionState, a: Genome, b: Genome, rates: MutationRates, cross: bool
+) -> Genome:
+    """A child of ``a`` and ``b`` (crossover when ``cross``, else a copy of ``a``), then
+    mutated. An unmutated child that equals a parent keeps that parent's fitness, so it
+    is not evaluated again; a mutated one is new."""
+    c = st.config
+    base = crossover(a, fitness_of(a), b, fitness_of(b), st.rng) if cross else a
+    child = mutate(
+        base, rates, c.weight_sigma, st.registry, st.rng, memory=c.memory, removal=c.pruning
+    )
+    return _keep_fitness_if_unchanged(child, a, b) if child is base else child
+
+
+def _after_stage2(st: EvolutionState) -> Stats:
+    """The controllers (III) and the generation's statistics."""
+    c = st.config
+    t0 = time.perf_counter()
+    fit = st.fitness
+    st.generation += 1
+    # The next generation's niches, and D_t of the population this generation made.
+    vectors = _speciate(st)
+    d_desired = adaptation.desired_diversity(st.d0, st.generation, c.generations, c.beta_d)
+    st.tournament_ratio = adaptation.update_tournament_ratio(
+        st.tournament_ratio,
+        st.diversity,
+        d_desired,
+        c.k_d,
+        bounds=(c.tournament_ratio_min, c.tournament_ratio_max),
+        normalise_by=st.d0 if c.normalise_diversity else None,
+    )
+    st.n_t, st.n_w = adaptation.tournament_pair(
+        st.tournament_ratio,
+        current=(st.n_t, st.n_w),
+        max_entrants=c.max_tournament_entrants,
+    )
+    st.best_history.append(float(fit.max()))
+    st.mean_history.append(_finite_mean(fit))
+    i_be = adaptation.improvement_metric(st.best_history, c.alpha_i)
+    i_av = adaptation.improvement_metric(st.mean_history, c.alpha_i)
+    st.rates = adaptation.update_mutation_rates(
+        st.rates, i_be, i_av, c.k_i, c.rate_bounds(), clip=c.improvement_clip
+    )
+    _update_champion(st)
+    st.phase = "stage1"
+    t1 = time.perf_counter()
+    st.timings["speciation_and_controllers"] = t1 - t0
+    stats = _stats(st, fit, vectors, d_desired, i_be, i_av)
+    st.timings["statistics"] = time.perf_counter() - t1
+    return stats
+
+
+# ------------------------------------------------------------------ helpers
+def _update_champion(st: EvolutionState) -> None:
+    fit = st.fitness
+    best = int(np.argmax(fit))
+    if st.champion is None or fit[best] > fitness_of(st.champion):
+        st.champion = st.genomes[best]
+
+
+def _stats(
+    st: EvolutionState,
+    fit: np.ndarray,
+    vectors: np.ndarray,
+    d_desired: float,
+    i_be: float,
+    i_av: float,
+) -> Stats:
+    finite = fit[np.isfinite(fit)]
+    comp = complexity.population_complexity(st.genomes)
+    best = int(np.argmax(fit))
+    sizes = np.bincount(np.asarray(st.niche), minlength=len(st.anchor_vectors))
+    stats: Stats = {
+        "generation": st.generation,
+        "fitness/best": float(fit.max()),
+        "fitness/mean": _finite_mean(fit),
+        "fitness/median": float(np.median(finite)) if finite.size else -math.inf,
+        "fitness/best_so_far": fitness_of(st.champion) if st.champion else -math.inf,
+        "diversity/mst": st.diversity,
+        "diversity/desired": d_desired,
+        "selection/n_t": st.n_t,
+        "selection/n_w": st.n_w,
+        "selection/ratio": st.tournament_ratio,
+        **{f"rates/{k}": v for k, v in st.rates.items()},
+        "improvement/best": i_be,
+        "improvement/average": i_av,
+        "complexity/champion": float(comp[best]),
+        "complexity/mean": float(comp.mean()),
+        "size/nodes_mean": float(np.mean([len(g.nodes) for g in st.genomes])),
+        "size/edges_mean": float(np.mean([len(g.edges) for g in st.genomes])),
+        "size/hidden_mean": float(np.mean([g.num_hidden for g in st.genomes])),
+        "niches/count": int(np.count_nonzero(sizes)),
+        "niches/sizes": sizes.tolist(),
+        "cost/new_evaluated": st.new_evaluated,
+        "cost/evaluations": st.evaluations,
+        "cost/episodes": st.episodes,
+        "cost/env_steps": st.env_steps,
+    }
+    st.new_evaluated = 0
+    return stats
 
 
 def _unevaluated(genomes: Sequence[Genome]) -> list[Genome]:
