@@ -1,0 +1,33 @@
+"""Suite-wide rule: a skipped test fails the run, unless it needs a CUDA device that this
+machine lacks. A skip hides a broken install (an ``importorskip`` of a ``[dev]`` package, a
+missing env) behind a green run; the reason of every allowed skip must say CUDA."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+_UNEXPECTED: list[str] = []
+
+
+def _allowed(reason: str) -> bool:
+    return "CUDA" in reason and not torch.cuda.is_available()
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    if report.skipped and not hasattr(report, "wasxfail"):
+        reason = str(report.longrepr[-1]) if isinstance(report.longrepr, tuple) else ""
+        if not _allowed(reason):
+            _UNEXPECTED.append(f"{report.nodeid}: {reason}")
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    if _UNEXPECTED and session.exitstatus == 0:
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    if _UNEXPECTED:
+        terminalreporter.section("unexpected skips (they fail the run)", red=True)
+        for line in _UNEXPECTED:
+            terminalreporter.line(line)
