@@ -4,8 +4,10 @@ the module it trains (the plain-Python reference evaluator, the numpy environmen
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
+import gymnasium
 import numpy as np
 import pytest
 import torch
@@ -15,8 +17,8 @@ from problems.supervised import Regression, regression_dataset
 from torchagent import Agent, AgentConfig
 from torchagent.finetune import FinetuneResult, finetune_control, finetune_supervised
 from torchagent.genome import Activation, EdgeGene, Genome, NodeGene
+from torchagent.initialization import initial_genome
 from torchagent.innovation import InnovationRegistry
-from torchagent.operators import initial_genome
 from torchagent.reference import ReferenceNetwork, evaluate_sequence
 
 
@@ -256,12 +258,16 @@ def test_a_genome_without_edges_comes_back_unchanged() -> None:
 PENDULUM_SEEDS = [0, 1, 2, 3]
 
 
+def torch_env(env_id: str, num_envs: int) -> Any:
+    """The differentiable batched env finetune_control is written for (float64, CPU)."""
+    return make_batched(env_id, num_envs, backend="torch", dtype=torch.float64)
+
+
 @pytest.fixture(scope="module")
 def pendulum() -> tuple[Genome, FinetuneResult]:
     genome = initial_genome(3, 1, InnovationRegistry(3, 1), np.random.default_rng(0))
-    res = finetune_control(
-        genome, "Pendulum-v1", seeds=PENDULUM_SEEDS, horizon=50, steps=30, lr=0.05
-    )
+    env = torch_env("Pendulum-v1", len(PENDULUM_SEEDS))
+    res = finetune_control(genome, env, seeds=PENDULUM_SEEDS, horizon=50, steps=30, lr=0.05)
     return genome, res
 
 
@@ -286,7 +292,8 @@ def test_finetune_control_raises_the_pendulum_return(
 def test_finetune_control_mountain_car_never_ends_worse() -> None:
     genome = initial_genome(2, 1, InnovationRegistry(2, 1), np.random.default_rng(1))
     seeds = [5, 6]
-    res = finetune_control(genome, "MountainCarContinuous-v0", seeds=seeds, horizon=30, steps=5)
+    env = torch_env("MountainCarContinuous-v0", len(seeds))
+    res = finetune_control(genome, env, seeds=seeds, horizon=30, steps=5)
     assert res.returns[res.best_step] == max(res.returns) >= res.returns[0]
     before = numpy_return(genome, "MountainCarContinuous-v0", seeds, 30)
     after = numpy_return(res.genome, "MountainCarContinuous-v0", seeds, 30)
@@ -315,8 +322,9 @@ def test_control_maps_observations_and_actions_as_evolution_does(
     genome = Genome.build(n_in, 1, nodes, edges).validate()
     seeds = [11, 12, 13]
     # Past Pendulum's 200-step time limit, or the goal, an episode stops counting.
+    env = torch_env(env_id, len(seeds))
     res = finetune_control(
-        genome, env_id, seeds=seeds, horizon=210, steps=1, lr=1e-3, scale_observations=scale
+        genome, env, seeds=seeds, horizon=210, steps=1, lr=1e-3, scale_observations=scale
     )
     expected = numpy_return(genome, env_id, seeds, 210, scale)
     # float64 torch dynamics against Gymnasium's float32 arithmetic; raw MountainCar inputs
@@ -402,32 +410,89 @@ def test_finetune_supervised_bad_inputs(
 def test_finetune_rejects_a_non_genome() -> None:
     with pytest.raises(TypeError, match="expected a Genome"):
         finetune_supervised("genome", np.zeros((1, 2)), np.zeros((1, 1)))  # type: ignore[arg-type]
+    env = torch_env("Pendulum-v1", 1)
     with pytest.raises(TypeError, match="expected a Genome"):
-        finetune_control(None, "Pendulum-v1", seeds=[0], horizon=1)  # type: ignore[arg-type]
+        finetune_control(None, env, seeds=[0], horizon=1)  # type: ignore[arg-type]
+
+
+class _Wrapped:
+    """The torch Pendulum with one thing changed (the rest delegated)."""
+
+    def __init__(self, num_envs: int) -> None:
+        self._env = torch_env("Pendulum-v1", num_envs)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._env, name)
+
+    def __repr__(self) -> str:
+        return type(self).__name__
+
+
+class _DetachedReward(_Wrapped):
+    def step(self, actions: Any) -> tuple[Any, Any, Any, Any]:
+        obs, reward, terminated, truncated = self._env.step(actions)
+        return obs, reward.detach(), terminated, truncated
+
+
+class _DiscreteObservations(_Wrapped):
+    observation_space = gymnasium.spaces.Discrete(3)
+
+
+class _NoStep:
+    num_envs = 2
+    observation_space = gymnasium.spaces.Box(-1.0, 1.0, (3,))
+    action_space = gymnasium.spaces.Box(-2.0, 2.0, (1,))
+
+    def reset(self, seed: Any = None, mask: Any = None) -> Any:
+        return torch.zeros(self.num_envs, 3, dtype=torch.float64)
 
 
 @pytest.mark.parametrize(
-    ("env_id", "kwargs", "match"),
+    ("make_env", "kwargs", "error", "match"),
     [
-        ("Pendulum-v9", {}, "unknown env_id 'Pendulum-v9'"),
-        ("CartPole-v1", {}, "not a Box: no gradient flows"),
-        ("MountainCarContinuous-v0", {}, "the genome has 3 inputs and 1 outputs, "),
-        ("Pendulum-v1", {"seeds": []}, "at least one seed"),
-        ("Pendulum-v1", {"seeds": 3}, "single int"),
-        ("Pendulum-v1", {"seeds": [-1]}, "non-negative int"),
-        ("Pendulum-v1", {"horizon": 0}, "horizon must be an integer >= 1"),
-        ("Pendulum-v1", {"steps": 0}, "steps must be an integer >= 1"),
-        ("Pendulum-v1", {"lr": -1.0}, "lr must be"),
-        ("Pendulum-v1", {"optimizer": "lbfgs"}, "optimizer must be"),
+        # The env: an id, the wrong interface, spaces, not differentiable.
+        (lambda n: "Pendulum-v1", {}, TypeError, "not the env id 'Pendulum-v1'"),
+        (lambda n: _NoStep(), {}, TypeError, "_NoStep has no step"),
+        (lambda n: torch_env("CartPole-v1", n), {}, ValueError, "not a Box: no gradient flows"),
+        (_DiscreteObservations, {}, ValueError, "observation space must be a 1-D Box"),
+        (
+            lambda n: torch_env("MountainCarContinuous-v0", n),
+            {},
+            ValueError,
+            r"the genome has 3 inputs and 1 outputs, .*MountainCarContinuous-v0.* needs 2 and 1",
+        ),
+        (
+            lambda n: make_batched("Pendulum-v1", n),
+            {},
+            ValueError,
+            "not differentiable: its reset returns ndarray, not floating torch tensors",
+        ),
+        (_DetachedReward, {}, ValueError, "not differentiable: its reward does not depend"),
+        # The seeds and the optimisation.
+        (lambda n: torch_env("Pendulum-v1", 3), {}, ValueError, "2 seeds but .* has 3 copies"),
+        (None, {"seeds": []}, ValueError, "at least one seed"),
+        (None, {"seeds": 3}, ValueError, "single int"),
+        (None, {"seeds": [-1]}, ValueError, "non-negative int"),
+        (None, {"horizon": 0}, ValueError, "horizon must be an integer >= 1"),
+        (None, {"steps": 0}, ValueError, "steps must be an integer >= 1"),
+        (None, {"lr": -1.0}, ValueError, "lr must be"),
+        (None, {"optimizer": "lbfgs"}, ValueError, "optimizer must be"),
     ],
 )
 def test_finetune_control_bad_inputs(
-    pendulum: tuple[Genome, FinetuneResult], env_id: str, kwargs: dict[str, object], match: str
+    pendulum: tuple[Genome, FinetuneResult],
+    make_env: Callable[[int], Any] | None,
+    kwargs: dict[str, object],
+    error: type[Exception],
+    match: str,
 ) -> None:
     genome, _ = pendulum
     before = genome.to_dict()
     args: dict[str, object] = {"seeds": [0, 1], "horizon": 5, "steps": 1}
     args.update(kwargs)
-    with pytest.raises(ValueError, match=match):
-        finetune_control(genome, env_id, **args)  # type: ignore[arg-type]
+    seeds = args["seeds"]
+    n = len(seeds) if isinstance(seeds, list) and seeds else 2
+    env = torch_env("Pendulum-v1", n) if make_env is None else make_env(n)
+    with pytest.raises(error, match=match):
+        finetune_control(genome, env, **args)  # type: ignore[arg-type]
     assert genome.to_dict() == before

@@ -11,9 +11,9 @@ evolution can go on from the tuned genome (pass it as ``Agent(..., seed_genome=.
 - :func:`finetune_supervised`: a regression loss on a fixed dataset, either rows played as
   independent first steps of an episode or time series played through the memory history
   (backpropagation through time over the whole series).
-- :func:`finetune_control`: the return of a differentiable batched environment
-  (``problems.classic_control``'s torch backend, Pendulum-v1 or MountainCarContinuous-v0),
-  differentiated through the dynamics over a fixed horizon.
+- :func:`finetune_control`: the return of a differentiable batched environment passed in
+  (such as ``problems.classic_control``'s torch backend of Pendulum-v1 or
+  MountainCarContinuous-v0), differentiated through the dynamics over a fixed horizon.
 
 Both keep the best weights seen (lowest loss, highest return) rather than the last ones, so
 a result never ends worse, on the loss it optimised, than the genome it started from.
@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 import torch
@@ -34,6 +34,7 @@ from torch import Tensor
 from torchagent.evaluation import ActionMap, ObservationScaler
 from torchagent.genome import Genome
 from torchagent.nn import GenomeModule, compile_genome
+from torchagent.problem import BatchedEnv
 
 __all__ = ["FinetuneResult", "finetune_control", "finetune_supervised"]
 
@@ -320,48 +321,78 @@ def _descend(
 
 
 # -------------------------------------------------------------------------- control
+def _check_env(env: object) -> BatchedEnv:
+    """The env, if it has the batched-env interface and spaces a gradient can flow through."""
+    if isinstance(env, str):
+        raise TypeError(
+            f"finetune_control takes a differentiable batched env, not the env id {env!r}: "
+            f"build one, e.g. problems.classic_control.make_batched({env!r}, len(seeds), "
+            f'backend="torch", dtype=torch.float64)'
+        )
+    missing = [
+        name
+        for name in ("num_envs", "observation_space", "action_space", "reset", "step")
+        if not hasattr(env, name)
+    ]
+    if missing:
+        raise TypeError(
+            f"env must be a batched env (num_envs, observation_space, action_space, reset, "
+            f"step); {type(env).__name__} has no {', '.join(missing)}"
+        )
+    batched = cast(BatchedEnv, env)
+    if not isinstance(batched.action_space, spaces.Box):
+        raise ValueError(
+            f"{env!r} has action space {batched.action_space}, not a Box: no gradient flows "
+            f"through a discrete action choice"
+        )
+    return batched
+
+
 def finetune_control(
     genome: Genome,
-    env_id: str,
+    env: BatchedEnv,
     *,
     seeds: Sequence[int],
     horizon: int,
     steps: int = 50,
     lr: float = 0.01,
     optimizer: OptimizerName = "adam",
-    dtype: torch.dtype = torch.float64,
-    device: torch.device | str | None = None,
     scale_observations: bool = True,
 ) -> FinetuneResult:
     """Fine-tune a controller's weights by backpropagation through a differentiable
     environment.
 
-    Each objective evaluation resets ``len(seeds)`` copies of the torch batched ``env_id``
-    with ``seeds`` (so every update sees the same initial states), plays ``horizon`` steps
-    with the compiled genome and sums each copy's reward until it terminates or is
-    truncated; the objective is the mean of those returns, maximised by gradient ascent
-    through the network, its memory history and the dynamics (full BPTT over the horizon).
+    Each objective evaluation resets the ``env.num_envs`` copies of ``env`` with ``seeds``
+    (so every update sees the same initial states), plays ``horizon`` steps with the
+    compiled genome and sums each copy's reward until it terminates or is truncated; the
+    objective is the mean of those returns, maximised by gradient ascent through the
+    network, its memory history and the dynamics (full BPTT over the horizon).
     Observations and actions are mapped as the evolutionary rollout maps them
     (:class:`~torchagent.evaluation.ObservationScaler`: ``2 (x - low) / (high - low) - 1``;
     :class:`~torchagent.evaluation.ActionMap`: ``low + y (high - low)``), in torch, so the
     tuned genome behaves the same when evolution evaluates it.
 
-    Gradients exist only where the reward is a smooth function of the actions: Pendulum-v1
-    (torque and angle costs) and MountainCarContinuous-v0 (its action cost; the goal bonus
-    is a step and gives none). The environments come from :mod:`problems.classic_control`,
-    imported here, when called, as the CLI does: the framework itself holds no task.
+    The env is passed in, built, rather than named: the framework holds no task (the
+    differentiable classic-control envs live in ``problems.classic_control``:
+    ``make_batched(env_id, len(seeds), backend="torch", dtype=torch.float64)``), and the
+    env alone decides the number of copies, the dtype and the device. The network is
+    compiled in the dtype and on the device of the observations ``env.reset`` returns, so
+    the whole graph has one dtype. Gradients exist only where the reward is a smooth
+    function of the actions: Pendulum-v1 (torque and angle costs) and
+    MountainCarContinuous-v0 (its action cost; the goal bonus is a step and gives none).
+    The env is left as the last rollout leaves it.
 
     Args:
         genome: the controller; it is validated and left unchanged. Its inputs must match
             the observation size and its outputs the action size.
-        env_id: a classic control id with a Box action space.
-        seeds: one reset seed per environment copy, at least one.
+        env: a batched env (:class:`~torchagent.problem.BatchedEnv`) whose ``reset`` and
+            ``step`` take and return torch tensors and are differentiable in the actions,
+            with a 1-D Box observation space and a Box action space.
+        seeds: one reset seed per environment copy (``env.num_envs`` of them).
         horizon: steps per rollout, >= 1 (the env's own time limit still ends an episode).
         steps: optimiser updates, >= 1.
         lr: learning rate, > 0.
         optimizer: ``"adam"`` or ``"sgd"``.
-        dtype: floating dtype of the network and the dynamics.
-        device: where they run.
         scale_observations: as the run's ``AgentConfig.scale_observations`` (False:
             raw observations, as such a champion was evolved with).
 
@@ -370,51 +401,52 @@ def finetune_control(
         and the curve of mean returns.
 
     Raises:
-        TypeError: ``genome`` is not a Genome.
-        ValueError: the genome is invalid or its sizes do not match the env; an unknown
-            ``env_id`` or one whose actions are not a Box; no seeds or a bad seed;
+        TypeError: ``genome`` is not a Genome; ``env`` is an env id or lacks the batched-env
+            interface.
+        ValueError: the genome is invalid or its sizes do not match the env; actions that
+            are not a Box or observations that are not a 1-D Box; an env whose observations
+            are not floating torch tensors, or whose reward does not depend on the actions
+            through autograd (not differentiable); not one seed per copy, or a bad seed;
             ``horizon`` or ``steps`` not an integer >= 1; ``lr`` not > 0; an unknown
-            ``optimizer``; a non-floating ``dtype``.
+            ``optimizer``.
     """
-    from problems.classic_control import KNOWN_ENV_IDS, make_batched
-
     genome = _check_genome(genome)
     genome.validate()
-    if env_id not in KNOWN_ENV_IDS:
-        raise ValueError(
-            f"unknown env_id {env_id!r}; finetune_control needs a differentiable classic "
-            f"control task, one of {', '.join(KNOWN_ENV_IDS)} with a Box action space"
-        )
+    env = _check_env(env)
     horizon = _check_positive_int(horizon, "horizon")
     steps = _check_positive_int(steps, "steps")
     lr = _check_lr(lr)
     if optimizer not in ("adam", "sgd"):
         raise ValueError(f"optimizer must be 'adam' or 'sgd', got {optimizer!r}")
-    if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
-        raise ValueError(f"dtype must be a floating torch dtype, got {dtype!r}")
     if isinstance(seeds, int | np.integer):
         raise ValueError(f"seeds must be a sequence of ints, got the single int {seeds}")
     seed_list = list(seeds)
     if not seed_list:
         raise ValueError("seeds must hold at least one seed")
-    env = make_batched(env_id, len(seed_list), backend="torch", dtype=dtype, device=device)
-    if not isinstance(env.action_space, spaces.Box):
+    if len(seed_list) != env.num_envs:
         raise ValueError(
-            f"{env_id} has action space {env.action_space}, not a Box: no gradient flows "
-            f"through a discrete action choice"
+            f"seeds holds {len(seed_list)} seeds but {env!r} has {env.num_envs} copies: "
+            f"one seed per copy"
         )
     obs_map = ObservationScaler(env.observation_space, scale_observations)
     act_map = ActionMap(env.action_space)
     if (genome.n_inputs, genome.n_outputs) != (obs_map.n_inputs, act_map.n_outputs):
         raise ValueError(
             f"the genome has {genome.n_inputs} inputs and {genome.n_outputs} outputs, "
-            f"{env_id} needs {obs_map.n_inputs} and {act_map.n_outputs}"
+            f"{env!r} needs {obs_map.n_inputs} and {act_map.n_outputs}"
         )
-    env.reset(seed=seed_list)  # checks the seeds before any work
+    first = env.reset(seed=seed_list)  # checks the seeds before any work
+    if not isinstance(first, Tensor) or not first.dtype.is_floating_point:
+        kind = f"{first.dtype} tensors" if isinstance(first, Tensor) else type(first).__name__
+        raise ValueError(
+            f"{env!r} is not differentiable: its reset returns {kind}, not floating torch "
+            f"tensors (problems.classic_control.make_batched needs backend='torch')"
+        )
+    dtype, device = first.dtype, first.device
     module = compile_genome(genome, dtype=dtype, device=device)
 
     def constant(values: np.ndarray) -> Tensor:
-        return torch.as_tensor(values, dtype=dtype).to(env.device)
+        return torch.as_tensor(values, dtype=dtype).to(device)
 
     obs_scale, obs_shift = constant(obs_map.scale), constant(obs_map.shift)
     act_scale, act_offset = constant(act_map.scale), constant(act_map.offset)
@@ -422,11 +454,17 @@ def finetune_control(
     def mean_return() -> Tensor:
         obs = env.reset(seed=seed_list)
         module.reset_state()
-        total = torch.zeros(env.num_envs, dtype=dtype, device=env.device)
+        total = torch.zeros(env.num_envs, dtype=dtype, device=device)
         alive = torch.ones_like(total)
-        for _ in range(horizon):
+        for t in range(horizon):
             y = module(obs * obs_scale + obs_shift)
-            obs, reward, terminated, truncated = env.step(act_offset + y * act_scale)
+            action = act_offset + y * act_scale
+            obs, reward, terminated, truncated = env.step(action)
+            if t == 0 and action.requires_grad and not _carries_grad(reward):
+                raise ValueError(
+                    f"{env!r} is not differentiable: its reward does not depend on the "
+                    f"actions through autograd, so no gradient reaches the weights"
+                )
             # The step that ends an episode still pays its reward (Gymnasium's return).
             total = total + alive * reward
             alive = alive * (~(terminated | truncated)).to(dtype)
@@ -444,3 +482,7 @@ def finetune_control(
         maximise=True,
     )
     return FinetuneResult(tuned, returns=curve, best_step=best_step)
+
+
+def _carries_grad(value: object) -> bool:
+    return isinstance(value, Tensor) and value.requires_grad
