@@ -44,7 +44,7 @@ def acrobot_test_return(seed: int, population: int, generations: int) -> float:
     """Mean return of the champion over 100 episodes with seeds never used in training,
     with the registry's evaluation for acrobot (every genome plays every scenario)."""
     problem = make_problem("Acrobot-v1", progressive=False)
-    config = AgentConfig(population_size=population, generations=generations, progressive=False)
+    config = AgentConfig(population_size=population, generations=generations)
     agent = Agent(problem, config, seed=seed)
     agent.run(generations)
     champion = agent.state.champion
