@@ -112,6 +112,62 @@ def test_resume_between_ask_and_tell(tmp_path: Path) -> None:
     assert state_to_data(b.state) == state_to_data(ref.state)
 
 
+def _seed_genome() -> Genome:
+    """A 3-input, 2-output genome unlike AGENT's random start (one hidden node)."""
+    from torchagent.initialization import initial_genome
+    from torchagent.innovation import InnovationRegistry
+
+    return initial_genome(3, 2, InnovationRegistry(3, 2), np.random.default_rng(99))
+
+
+def test_a_checkpoint_before_the_first_ask_keeps_the_seed_genome(tmp_path: Path) -> None:
+    seed = _seed_genome()
+    full = Agent(
+        weight_sum_fitness, small_config(), seed=6, n_inputs=3, n_outputs=2, seed_genome=seed
+    )
+    history = full.run(4).history
+    fresh = Agent(
+        weight_sum_fitness, small_config(), seed=6, n_inputs=3, n_outputs=2, seed_genome=seed
+    )
+    path = fresh.save(tmp_path / "start.pt")
+    resumed = Agent.resume(path, weight_sum_fitness)
+    assert resumed.state.seed_genome is not None
+    assert resumed.state.seed_genome.to_dict() == seed.to_dict()
+    resumed_history = resumed.run(4).history
+    assert state_to_data(resumed.state) == state_to_data(full.state)
+    # The initial population copies the seed genome (not AGENT's random topologies).
+    plain = Agent(weight_sum_fitness, small_config(), seed=6, n_inputs=3, n_outputs=2)
+    plain.ask()
+    assert [g.structure_key() for g in plain.state.genomes] != [
+        g.structure_key() for g in Agent.resume(path, weight_sum_fitness).ask()
+    ]
+    drop = ("time/",)
+    assert [{k: v for k, v in h.items() if not k.startswith(drop)} for h in resumed_history] == [
+        {k: v for k, v in h.items() if not k.startswith(drop)} for h in history
+    ]
+
+
+def test_a_resume_mid_generation_reports_the_generation_in_full(tmp_path: Path) -> None:
+    """cost/new_evaluated and the timings of a generation cut by a checkpoint between its
+    two stages count both stages, as in the uninterrupted run."""
+    full = Agent(weight_sum_fitness, small_config(), seed=7, n_inputs=3, n_outputs=2)
+    expected = full.run(3).history[-1]
+    part = Agent(weight_sum_fitness, small_config(), seed=7, n_inputs=3, n_outputs=2)
+    part.run(2)
+    part.tell(part.evaluate(part.ask()))  # stage 1 of generation 3 done, stage 2 not
+    assert part.state.new_evaluated > 0 and "evaluation" not in part.state.timings
+    assert "reproduce_stage1" in part.state.timings
+    resumed = Agent.resume(part.save(tmp_path / "mid.pt"), weight_sum_fitness)
+    stats = resumed.step()
+    assert stats["generation"] == 3
+    assert stats["cost/new_evaluated"] == expected["cost/new_evaluated"]
+    assert {k for k in stats if k.startswith("time/")} >= {
+        "time/reproduce_stage1",
+        "time/reproduce_stage2",
+        "time/after_stage1",
+    }
+
+
 def test_invariants_hold_after_every_generation() -> None:
     config = small_config(
         population_size=60,
@@ -152,38 +208,51 @@ def test_invariants_hold_after_every_generation() -> None:
 
 
 def test_only_new_genomes_are_evaluated() -> None:
-    """No genome is evaluated twice: an unchanged copy (an elite, a child no mutation
-    touched, a crossover that reproduced a parent) keeps its parent's fitness. Weights are
-    continuous, so two genomes with the same structure key (weights included) are copies."""
+    """No genome is evaluated again: an unchanged copy (an elite, a child no mutation
+    touched) keeps its parent's fitness. The run draws only continuous values (weight
+    changes, new edges with random weights; no crossover, removal, node splits or redrawn
+    activations, which can remake a genome seen before by chance), so a genome with the
+    structure key (weights included) of one evaluated in an earlier round is a copy whose
+    fitness was lost."""
     calls: list[int] = []
     seen: set[tuple[Any, ...]] = set()
+    again: list[int] = []
 
     def fitness(genomes: list[Genome]) -> list[float]:
         calls.append(len(genomes))
         keys = [g.structure_key() for g in genomes]
         assert all(g.fitness is None for g in genomes)
-        again = [k for k in keys if k in seen]
-        assert not again, f"{len(again)} of {len(keys)} genomes were evaluated before"
-        assert len(set(keys)) == len(keys), "a genome was evaluated twice in one call"
+        again.append(sum(k in seen for k in keys))
         seen.update(keys)
-        return [float(len(g.edges)) + 0.01 * sum(e.weight for e in g.edges) for g in genomes]
+        return [
+            float(len(g.edges)) + 0.01 * sum(e.weight for e in g.edges.values()) for g in genomes
+        ]
 
-    # Low mutation rates and no crossover make many unchanged copies.
-    config = small_config(crossover_rate=0.0, weight_rate=0.01, weight_rate_min=0.01)
+    config = small_config(
+        crossover_rate=0.0,
+        pruning=False,
+        k_i=0.0,  # the rates below stay where they are set
+        weight_rate=0.02,
+        weight_rate_min=0.01,
+        add_node_rate=0.0,
+        add_node_rate_min=0.0,
+        activation_rate=0.0,
+        activation_rate_min=0.0,
+        memory_rate=0.0,
+        memory_rate_min=0.0,
+    )
     agent = Agent(fitness, config, seed=1, n_inputs=2, n_outputs=1)
-    history = agent.run(5).history
-    assert sum(calls) == agent.state.evaluations == len(seen)
+    history = agent.run(6).history
+    assert again == [0] * len(calls)
+    assert sum(calls) == agent.state.evaluations
     # The first generation's count includes the initial population.
     assert calls[0] == config.population_size
     assert sum(h["cost/new_evaluated"] for h in history) == agent.state.evaluations
+    # Many children are unchanged copies, so far fewer than 2 rounds x N per generation.
+    assert agent.state.evaluations < config.population_size * (1 + 6)
     # Every genome of the population has been scored, with the score of its structure.
     for g in agent.state.genomes:
         assert g.fitness is not None and g.structure_key() in seen
-    # With crossover on, a child equal to a parent is not evaluated either.
-    seen.clear()
-    agent = Agent(fitness, small_config(weight_rate=0.01), seed=2, n_inputs=2, n_outputs=1)
-    agent.run(5)
-    assert agent.state.evaluations == len(seen)
 
 
 def test_statistics_have_the_documented_entries() -> None:
