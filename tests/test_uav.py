@@ -458,16 +458,30 @@ def test_bad_inputs_raise(call: Callable[[], object], message: str) -> None:
         call()
 
 
-def test_compiled_segment_distance_equals_the_numpy_one(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The success test's polyline distance: the numba loop and its numpy twin (the path
-    without numba) agree on random profiles, degenerate (zero-length) segments included."""
+def segment_distance_numpy(
+    a: np.ndarray, b: np.ndarray, h: np.ndarray, g: np.ndarray
+) -> np.ndarray:
+    """The reference: every segment at once in numpy, ``(rows, segments)`` arrays."""
+    x0 = a[:, None] * h[None, :-1]
+    y0 = b[:, None] * g[None, :-1]
+    dx = a[:, None] * np.diff(h)[None, :]
+    dy = b[:, None] * np.diff(g)[None, :]
+    dd = dx * dx + dy * dy
+    s = np.clip(-(x0 * dx + y0 * dy) / np.where(dd > 0.0, dd, 1.0), 0.0, 1.0)
+    ex = x0 + s * dx
+    ey = y0 + s * dy
+    return np.sqrt(np.min(ex * ex + ey * ey, axis=1))
+
+
+def test_compiled_segment_distance_equals_the_numpy_one() -> None:
+    """The success test's polyline distance: the numba loop and a numpy reference agree on
+    random profiles, degenerate (zero-length) segments included."""
     rng = np.random.default_rng(4)
     a, b = rng.normal(0, 5, 400), rng.normal(0, 5, 400)
     a[:3] = 0.0  # every segment of these rows has zero length in x
     b[:3] = 0.0
     h, g = success._profiles(64)[0], success._profiles(64)[2]
     compiled = success._min_on_segments(a, b, h, g)
-    monkeypatch.setattr(success, "jit", lambda fn: None)
-    numpy = success._min_on_segments(a, b, h, g)
+    numpy = segment_distance_numpy(a, b, h, g)
     np.testing.assert_allclose(compiled, numpy, rtol=1e-12, atol=0)
     assert compiled[:3].tolist() == [0.0, 0.0, 0.0]

@@ -75,9 +75,20 @@ class BatchedEnv(Protocol):
     ``close()``, called when the rollout is over.
     """
 
-    num_envs: int
-    observation_space: spaces.Space[Any]
-    action_space: spaces.Space[Any]
+    @property
+    def num_envs(self) -> int:
+        """The number of copies."""
+        ...
+
+    @property
+    def observation_space(self) -> spaces.Space[Any]:
+        """One copy's observation space."""
+        ...
+
+    @property
+    def action_space(self) -> spaces.Space[Any]:
+        """One copy's action space."""
+        ...
 
     def reset(self, seed: Sequence[int] | None = None, mask: Any = None) -> Any:
         """Observations ``(num_envs, obs_dim)`` after resetting copy ``i`` with ``seed[i]``."""

@@ -60,12 +60,12 @@ def run_loop(
     loop: Callable[..., None], state: F64, action: npt.NDArray[Any], obs_dim: int, *params: Any
 ) -> tuple[F64, F32, Bools]:
     """One step of every copy by a task's ``loop(state, action, *params, new_state, obs,
-    terminated)``, compiled (:func:`torchagent._jit.jit`; run as Python without numba):
+    terminated)``, compiled (:func:`torchagent._jit.jit`):
     ``(new_state, obs, terminated)``."""
     n = state.shape[1]
     new_state = np.empty((state.shape[0], n))
     obs = np.empty((n, obs_dim), dtype=np.float32)
     terminated = np.empty(n, dtype=np.bool_)
     state, action = np.ascontiguousarray(state), np.ascontiguousarray(action, dtype=np.int64)
-    (jit(loop) or loop)(state, action, *params, new_state, obs, terminated)
+    jit(loop)(state, action, *params, new_state, obs, terminated)
     return new_state, obs, terminated

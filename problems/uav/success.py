@@ -41,37 +41,20 @@ def _profiles(segments: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _min_on_segments(a: np.ndarray, b: np.ndarray, h: np.ndarray, g: np.ndarray) -> np.ndarray:
-    """The distance from the origin to the polyline through ``(a h_k, b g_k)``, per row: a
-    compiled loop when numba is installed (no ``(rows, segments)`` temporaries), else the
-    same arithmetic in numpy."""
+    """The distance from the origin to the polyline through ``(a h_k, b g_k)``, per row, by a
+    compiled loop (no ``(rows, segments)`` temporaries)."""
     if a.size == 0:
         return np.empty(0)
-    kernel = jit(_min_on_segments_loop)
-    if kernel is not None:
-        out = np.empty(a.size)
-        kernel(a, b, h, g, out)
-        return out
-    return _min_on_segments_numpy(a, b, h, g)
-
-
-def _min_on_segments_numpy(
-    a: np.ndarray, b: np.ndarray, h: np.ndarray, g: np.ndarray
-) -> np.ndarray:
-    x0 = a[:, None] * h[None, :-1]
-    y0 = b[:, None] * g[None, :-1]
-    dx = a[:, None] * np.diff(h)[None, :]
-    dy = b[:, None] * np.diff(g)[None, :]
-    dd = dx * dx + dy * dy
-    s = np.clip(-(x0 * dx + y0 * dy) / np.where(dd > 0.0, dd, 1.0), 0.0, 1.0)
-    ex = x0 + s * dx
-    ey = y0 + s * dy
-    return np.sqrt(np.min(ex * ex + ey * ey, axis=1))
+    out = np.empty(a.size)
+    jit(_min_on_segments_loop)(a, b, h, g, out)
+    return out
 
 
 def _min_on_segments_loop(
     a: np.ndarray, b: np.ndarray, h: np.ndarray, g: np.ndarray, out: np.ndarray
 ) -> None:
-    """:func:`_min_on_segments_numpy` as one loop per row, for numba (written into ``out``)."""
+    """For each row, the closest point of each segment ``k`` to the origin, clamped to the
+    segment (zero-length ones give their end), and the least distance, into ``out``."""
     for i in range(a.size):
         best = np.inf
         x0, y0 = a[i] * h[0], b[i] * g[0]
