@@ -25,9 +25,7 @@ points of installed packages): the command names no task package.
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
-import math
 import signal
 import sys
 import time
@@ -42,7 +40,7 @@ from torchagent.evolution import Agent, Stats
 from torchagent.genome import Genome, atomic_write, atomic_write_text
 from torchagent.problem import Problem
 from torchagent.registry import ProblemSpec
-from torchagent.reporters import TensorBoardLogger
+from torchagent.reporters import Progress, RunDirectory, TensorBoardLogger
 from torchagent.state import EvolutionState
 
 if sys.version_info >= (3, 11):
@@ -173,68 +171,6 @@ def config_toml(run: Mapping[str, Any], problem: Mapping[str, Any], config: Agen
     lines += ["", "[config]"]
     lines += [f"{k} = {_toml_value(v)}" for k, v in config.to_dict().items()]
     return "\n".join(lines) + "\n"
-
-
-# ---------------------------------------------------------------------- reporting
-class RunDirectory:
-    """Writes a run's files as generations complete (a callback for :meth:`Agent.run`)."""
-
-    def __init__(self, root: Path) -> None:
-        self.root = root
-        self.checkpoints = root / "checkpoints"
-        self.history = root / "history.csv"
-        self._best = -math.inf
-        self._columns: list[str] | None = None
-        if self.history.exists():
-            with self.history.open() as fh:
-                header = fh.readline().strip()
-            self._columns = header.split(",") if header else None
-
-    def __call__(self, agent: Agent, stats: Stats) -> None:
-        agent.save(self.checkpoints / "latest.pt")
-        champion = agent.state.champion
-        improved = (
-            champion is not None
-            and champion.fitness is not None
-            and (champion.fitness > self._best or not (self.root / "champion.pt").exists())
-        )
-        if improved and champion is not None and champion.fitness is not None:
-            from torchagent.export import export_torchscript
-
-            self._best = champion.fitness
-            agent.save(self.checkpoints / "best.pt")
-            champion.save(self.root / "champion.json")
-            export_torchscript(champion, self.root / "champion.pt")
-        self._append(stats)
-
-    def _append(self, stats: Stats) -> None:
-        row = {k: v for k, v in stats.items() if isinstance(v, (int, float))}
-        if self._columns is None:
-            self._columns = list(row)
-            with self.history.open("w", newline="") as fh:
-                csv.writer(fh).writerow(self._columns)
-        with self.history.open("a", newline="") as fh:
-            csv.writer(fh).writerow([row.get(c, "") for c in self._columns])
-
-
-class Progress:
-    """A tqdm bar over generations: best and mean fitness, diversity."""
-
-    def __init__(self, total: int, done: int, enabled: bool) -> None:
-        from tqdm import tqdm
-
-        self.bar = tqdm(total=total, initial=done, unit="gen", disable=not enabled)
-
-    def __call__(self, agent: Agent, stats: Stats) -> None:
-        self.bar.set_postfix(
-            best=f"{stats['fitness/best_so_far']:.4g}",
-            mean=f"{stats['fitness/mean']:.4g}",
-            D=f"{stats['diversity/mst']:.4g}",
-        )
-        self.bar.update(1)
-
-    def close(self) -> None:
-        self.bar.close()
 
 
 # ------------------------------------------------------------------------ commands

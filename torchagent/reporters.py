@@ -7,10 +7,13 @@ the edges").
   config as a markdown table and as hyperparameters, a drawing of the champion
   (:func:`torchagent.draw.draw_genome`).
 * :class:`ConsoleLogger`: one compact line per generation.
+* :class:`RunDirectory`: a run directory's checkpoints, champion files and ``history.csv``.
+* :class:`Progress`: a tqdm bar over the generations.
 """
 
 from __future__ import annotations
 
+import csv
 import math
 import os
 import sys
@@ -28,9 +31,16 @@ from torchagent.genome import Genome
 if TYPE_CHECKING:
     from torch.utils.tensorboard import SummaryWriter
 
-    from torchagent.evolution import Agent
+    from torchagent.evolution import Agent, Stats
 
-__all__ = ["ConsoleLogger", "TensorBoardLogger", "config_markdown", "format_line"]
+__all__ = [
+    "ConsoleLogger",
+    "Progress",
+    "RunDirectory",
+    "TensorBoardLogger",
+    "config_markdown",
+    "format_line",
+]
 
 HPARAM_METRIC = "fitness/best_so_far"
 """The scalar the hparams dashboard reports for each run: its last value is the run's final
@@ -334,3 +344,68 @@ def format_line(stats: Mapping[str, Any], seconds: float | None = None) -> str:
     if seconds is not None:
         parts.append(f"{seconds:.3g} s")
     return "  ".join(parts)
+
+
+# ------------------------------------------------------------------ run directory
+class RunDirectory:
+    """Writes a run's files as generations complete: ``checkpoints/latest.pt`` every
+    generation; ``checkpoints/best.pt``, ``champion.json`` and ``champion.pt``
+    (TorchScript) when the champion improves; a row of ``history.csv``. A resumed run
+    appends to the history with the columns it has."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+        self.checkpoints = root / "checkpoints"
+        self.history = root / "history.csv"
+        self._best = -math.inf
+        self._columns: list[str] | None = None
+        if self.history.exists():
+            with self.history.open() as fh:
+                header = fh.readline().strip()
+            self._columns = header.split(",") if header else None
+
+    def __call__(self, agent: Agent, stats: Stats) -> None:
+        agent.save(self.checkpoints / "latest.pt")
+        champion = agent.state.champion
+        improved = (
+            champion is not None
+            and champion.fitness is not None
+            and (champion.fitness > self._best or not (self.root / "champion.pt").exists())
+        )
+        if improved and champion is not None and champion.fitness is not None:
+            from torchagent.export import export_torchscript
+
+            self._best = champion.fitness
+            agent.save(self.checkpoints / "best.pt")
+            champion.save(self.root / "champion.json")
+            export_torchscript(champion, self.root / "champion.pt")
+        self._append(stats)
+
+    def _append(self, stats: Stats) -> None:
+        row = {k: v for k, v in stats.items() if isinstance(v, (int, float))}
+        if self._columns is None:
+            self._columns = list(row)
+            with self.history.open("w", newline="") as fh:
+                csv.writer(fh).writerow(self._columns)
+        with self.history.open("a", newline="") as fh:
+            csv.writer(fh).writerow([row.get(c, "") for c in self._columns])
+
+
+class Progress:
+    """A tqdm bar over generations: best and mean fitness, diversity."""
+
+    def __init__(self, total: int, done: int, enabled: bool) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, initial=done, unit="gen", disable=not enabled)
+
+    def __call__(self, agent: Agent, stats: Stats) -> None:
+        self.bar.set_postfix(
+            best=f"{stats['fitness/best_so_far']:.4g}",
+            mean=f"{stats['fitness/mean']:.4g}",
+            D=f"{stats['diversity/mst']:.4g}",
+        )
+        self.bar.update(1)
+
+    def close(self) -> None:
+        self.bar.close()
