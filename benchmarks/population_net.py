@@ -31,6 +31,7 @@ import statistics
 import time
 from collections.abc import Callable
 
+import numba
 import numpy as np
 import torch
 
@@ -39,7 +40,7 @@ from torchagent.initialization import initial_genome
 from torchagent.innovation import InnovationRegistry
 from torchagent.mutation import add_edges, add_nodes
 from torchagent.nn import compile_genome
-from torchagent.nn.population import Backend, PopulationNet, numba_available, warm_up_numba
+from torchagent.nn.population import Backend, PopulationNet, warm_up_numba
 
 N_INPUTS, N_OUTPUTS = 6, 3
 NODES = (18, 22)
@@ -145,14 +146,10 @@ def main() -> None:
     )
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    backends: list[Backend] = ["torch", "numba"] if numba_available() else ["torch"]
+    backends: list[Backend] = ["torch", "numba"]
     if args.threads > 0:
         torch.set_num_threads(args.threads)
-    numba_threads = "-"
-    if "numba" in backends:
-        import numba
-
-        numba_threads = str(args.threads if args.threads > 0 else numba.get_num_threads())
+    numba_threads = args.threads if args.threads > 0 else numba.get_num_threads()
 
     genomes = grow_population(args.genomes, np.random.default_rng(args.seed))
     nodes = [len(g.nodes) for g in genomes]
@@ -167,11 +164,10 @@ def main() -> None:
         f"(mean {np.mean(nodes):.1f}), edges {min(edges)}..{max(edges)} "
         f"(mean {np.mean(edges):.1f}), {memory} memory nodes"
     )
-    if "numba" in backends:
-        for envs in sorted({min(e, 2) for e in args.envs}):
-            jit_s = warm_up_numba(envs_per_genome=envs, threads=args.threads or None)
-            kind = "one-env" if envs == 1 else "lane"
-            print(f"numba {kind} kernel JIT compile (once per process and dtype): {jit_s:.2f} s")
+    for envs in sorted({min(e, 2) for e in args.envs}):
+        jit_s = warm_up_numba(envs_per_genome=envs, threads=args.threads or None)
+        kind = "one-env" if envs == 1 else "lane"
+        print(f"numba {kind} kernel JIT compile (once per process and dtype): {jit_s:.2f} s")
     print(f"{'backend':>9} {'envs':>5} {'compile ms':>11} {'genome-steps/s':>15} {'x loop':>7}")
     for envs in args.envs:
         compile_s, base = time_loop(genomes, envs, args)

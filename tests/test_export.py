@@ -6,6 +6,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -13,6 +14,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import onnx
+import onnxruntime  # noqa: F401  (the [dev] extra: a broken install fails here, never skips)
+import onnxscript  # noqa: F401
 import pytest
 import torch
 from _genomes import evolved_genomes
@@ -277,9 +281,12 @@ STEP_CHILD = BLOCK_TORCHAGENT + textwrap.dedent(
                 steps.append(out)
             outs.append(torch.stack(steps))
         try:
-            bad = torch.zeros(1, meta["n_inputs"] + 2, dtype=dtype)
-            run(bad, torch.zeros(1, n, dtype=dtype), torch.zeros(1, n, dtype=dtype),
-                torch.ones(1, dtype=torch.bool))
+            # Two columns too many, every other size right (a fixed batch included), so
+            # that the width alone is wrong.
+            b = meta["batch"] or 1
+            bad = torch.zeros(b, meta["n_inputs"] + 2, dtype=dtype)
+            run(bad, torch.zeros(b, n, dtype=dtype), torch.zeros(b, n, dtype=dtype),
+                torch.ones(b, dtype=torch.bool))
             error = ""
         except Exception as err:
             error = type(err).__name__ + ": " + str(err)
@@ -377,7 +384,15 @@ def check_step_results(results: dict, expected: dict) -> None:
             assert out.dtype == dtype
             assert out.shape == exp.shape
             assert np.abs(out.double().numpy() - exp).max() < TOL[dtype], name
-        assert got["error"], f"{name} ran an observation of the wrong width"
+        n_in = genome.n_inputs
+        if name.startswith("onnx"):
+            # onnxruntime names the input, the dimension, what it got and what it expected.
+            wrong_width = rf"input: obs for the following indices\s+index: 1 Got: {n_in + 2} "
+            wrong_width += rf"Expected: {n_in}\b"
+        else:
+            # torch.export's guard on the traced width.
+            wrong_width = rf"Guard failed: obs\.size\(\)\[1\] == {n_in}\b"
+        assert re.search(wrong_width, got["error"]), f"{name}: {got['error']!r}"
 
 
 def test_torch_export_reloaded_matches_reference_without_torchagent(tmp_path: Path) -> None:
@@ -386,9 +401,6 @@ def test_torch_export_reloaded_matches_reference_without_torchagent(tmp_path: Pa
 
 
 def test_onnx_reloaded_matches_reference_without_torchagent(tmp_path: Path) -> None:
-    pytest.importorskip("onnx")
-    pytest.importorskip("onnxscript")
-    pytest.importorskip("onnxruntime")
     cases, expected = step_cases(tmp_path, export_onnx, "onnx", 6, 11)
     check_step_results(run_child(tmp_path, cases, STEP_CHILD), expected)
 
@@ -429,8 +441,6 @@ def test_torch_export_carries_the_genome(tmp_path: Path) -> None:
 
 
 def test_onnx_carries_the_genome(tmp_path: Path) -> None:
-    onnx = pytest.importorskip("onnx")
-    pytest.importorskip("onnxscript")
     genome = random_genome(np.random.default_rng(14), 2, 2, 5)
     module = compile_genome(genome)
     with torch.no_grad():
@@ -444,17 +454,9 @@ def test_onnx_carries_the_genome(tmp_path: Path) -> None:
     assert [o.name for o in model.graph.output] == ["out", "u1_new", "u2_new"]
 
 
-def onnx_ready() -> bool:
-    return all(importlib.util.find_spec(m) is not None for m in ("onnx", "onnxscript"))
-
-
 FUNCTIONAL = [
     pytest.param(export_torch_export, id="torch.export"),
-    pytest.param(
-        export_onnx,
-        id="onnx",
-        marks=pytest.mark.skipif(not onnx_ready(), reason="onnx/onnxscript not installed"),
-    ),
+    pytest.param(export_onnx, id="onnx"),
 ]
 
 

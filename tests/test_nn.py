@@ -14,7 +14,6 @@ from _genomes import evolved_genomes
 from torchagent import graph
 from torchagent.genome import Activation, EdgeGene, Genome, NodeGene
 from torchagent.nn import GenomeModule, compile_genome
-from torchagent.nn import activations as nn_act
 from torchagent.reference import ReferenceNetwork, activate, evaluate_sequence, random_genome
 
 # torch >= 2.10 deprecates TorchScript, which the spec still requires the module to pass.
@@ -353,14 +352,6 @@ def test_activations_follow_eq1(v: float) -> None:
     assert activate(Activation.MOD_SIGMOID, v) == pytest.approx(_logistic(4.9 * v), abs=1e-15)
     assert activate(Activation.SIGMOID, v) == pytest.approx(_logistic(v), abs=1e-15)
     assert activate(Activation.RAMP, v) == min(max(v, 0.0), 1.0)
-    t = torch.tensor([v], dtype=torch.float64)
-    for act, fn in (
-        (Activation.MOD_SIGMOID, nn_act.mod_sigmoid),
-        (Activation.RAMP, nn_act.ramp),
-        (Activation.SIGMOID, nn_act.sigmoid),
-    ):
-        assert fn(t).item() == pytest.approx(activate(act, v), abs=1e-15)
-        assert nn_act.activate(act, t).item() == pytest.approx(activate(act, v), abs=1e-15)
 
 
 @pytest.mark.parametrize("memory", [0, 1, 2])

@@ -16,9 +16,9 @@ from _genomes import evolved_genomes
 
 from torchagent import graph
 from torchagent.genome import Activation, EdgeGene, Genome, NodeGene
+from torchagent.nn import _numba_kernels as kernels
 from torchagent.nn import compile_genome
-from torchagent.nn import population as population_module
-from torchagent.nn.population import Backend, PopulationNet, numba_available
+from torchagent.nn.population import Backend, PopulationNet
 from torchagent.reference import ReferenceNetwork, random_genome
 
 N_IN, N_OUT = 3, 2
@@ -26,13 +26,7 @@ STEPS = 50
 RESET_STEPS = (7, 23, 38)
 TOL = {torch.float32: 1e-5, torch.float64: 1e-10}
 DTYPES = [torch.float32, torch.float64]
-BACKENDS = [
-    "torch",
-    pytest.param(
-        "numba", marks=pytest.mark.skipif(not numba_available(), reason="numba not installed")
-    ),
-]
-needs_numba = pytest.mark.skipif(not numba_available(), reason="numba is not installed")
+BACKENDS = ["torch", "numba"]
 needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA is not available")
 
 
@@ -257,11 +251,8 @@ def test_partial_reset_matches_resetting_those_envs_modules(backend: Backend) ->
     assert worst < TOL[dtype]
 
 
-@needs_numba
 @pytest.mark.parametrize("envs", [1, 5])
 def test_numba_threads_give_identical_numbers(envs: int) -> None:
-    from torchagent.nn import _population_kernels as kernels
-
     genomes = list(population(0))
     obs, masks = episode(0, len(genomes) * envs)
     runs = [None, 1] + ([2] if kernels.max_threads() >= 2 else [])
@@ -418,12 +409,22 @@ def test_detach_state_truncates_the_graph_not_the_episode() -> None:
 
 
 def test_numpy_input_records_no_graph() -> None:
-    net = PopulationNet(list(population(0))[:5], 2, backend="torch")
-    out = net(np.zeros((net.batch_size, N_IN)))
-    assert isinstance(out, np.ndarray) and out.dtype == np.float32
-    assert not net.u1.requires_grad
-    out_t = net(torch.zeros(net.batch_size, N_IN))
-    assert isinstance(out_t, torch.Tensor) and out_t.requires_grad
+    """A numpy step leaves no graph in the memory history: the gradient of the next
+    (tensor) step is the one it has after a detach."""
+    genomes = list(population(0))[:5]
+    assert any(n.memory for g in genomes for n in g.nodes.values())
+    obs = np.random.default_rng(4).normal(size=(2, 10, N_IN))
+    grads = []
+    for detach in (False, True):
+        net = PopulationNet(genomes, 2, backend="torch")
+        out = net(obs[0])
+        assert isinstance(out, np.ndarray) and out.dtype == np.float32
+        if detach:
+            net.detach_state()
+        out_t = net(torch.as_tensor(obs[1], dtype=torch.float32))
+        assert isinstance(out_t, torch.Tensor) and out_t.requires_grad
+        grads.append(torch.autograd.grad(out_t.sum(), net.weight)[0])
+    assert torch.equal(grads[0], grads[1])
 
 
 # ------------------------------------------------------------------ types, devices
@@ -442,14 +443,12 @@ def test_output_kind_and_dtype_follow_the_input(backend: Backend) -> None:
         assert isinstance(t, torch.Tensor) and t.dtype == dtype and t.device.type == "cpu"
 
 
-def test_auto_backend_and_missing_numba(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_auto_backend_is_numba_on_the_cpu_and_torch_elsewhere() -> None:
     genomes = list(population(0))[:3]
-    expected = "numba" if numba_available() else "torch"
-    assert PopulationNet(genomes).backend == expected
-    monkeypatch.setattr(population_module, "numba_available", lambda: False)
-    assert PopulationNet(genomes).backend == "torch"
-    with pytest.raises(ImportError, match="pip install numba"):
-        PopulationNet(genomes, backend="numba")
+    assert PopulationNet(genomes).backend == "numba"
+    assert PopulationNet(genomes, device="cpu").backend == "numba"
+    # The meta device holds shapes only: enough to build the torch program on it.
+    assert PopulationNet(genomes, device="meta").backend == "torch"
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -570,10 +569,7 @@ def test_bad_arguments(kwargs: dict[str, Any], message: str) -> None:
         PopulationNet(list(population(0))[:2], **kwargs)
 
 
-@needs_numba
 def test_too_many_threads_is_refused() -> None:
-    from torchagent.nn import _population_kernels as kernels
-
     with pytest.raises(ValueError, match="exceeds numba's maximum"):
         PopulationNet(list(population(0))[:2], threads=kernels.max_threads() + 1)
 
@@ -608,14 +604,12 @@ def test_bad_observations_and_masks_raise_and_lose_nothing(backend: Backend) -> 
     assert np.array_equal(np.stack(got), expected)
 
 
-@needs_numba
 def test_numba_refuses_tensors_off_the_cpu() -> None:
     net = PopulationNet(list(population(0))[:2], backend="numba")
     with pytest.raises(ValueError, match="the numba backend runs on the CPU; obs is on meta"):
         net(torch.zeros(2, N_IN, device="meta"))
 
 
-@needs_numba
 def test_numba_sees_in_place_weight_changes_after_its_first_call() -> None:
     """The numba backend keeps a numpy view of ``weight``: an optimiser-style in-place
     update, a load_state_dict and a new parameter must all show at the next call."""

@@ -64,17 +64,10 @@ from pathlib import Path
 from typing import IO, Any
 
 import torch
-from torch import Tensor, nn
+from torch import Tensor
 
 from torchagent.genome import Genome, atomic_write
-from torchagent.nn.module import (
-    _ALL_MOD_SIGMOID,
-    _ALL_RAMP,
-    _ALL_SIGMOID,
-    _RAMP_MIX,
-    GenomeModule,
-    compile_genome,
-)
+from torchagent.nn.module import CompiledNetwork, GenomeModule, LayerPieces, compile_genome
 
 __all__ = [
     "GENOME_EXTRA_FILE",
@@ -111,15 +104,15 @@ STEP_OUTPUTS: tuple[str, ...] = ("out", "u1_new", "u2_new")
 _TRACE_BATCH = 2
 
 
-class GenomeStep(nn.Module):
+class GenomeStep(CompiledNetwork):
     """One time step of a compiled genome as a pure function of explicit state.
 
     ``forward(obs, u1, u2, first) -> (out, u1_new, u2_new)`` (calling convention in the
-    module docstring) computes what :class:`~torchagent.nn.GenomeModule` computes, depth
-    by depth with the same dense or sparse sums, but reads the memory history of Eq. 2
-    from its arguments and returns the new one instead of keeping it in buffers: the
-    form ``torch.export`` and ONNX need. The weights are copied (detached) from the
-    module, which is left untouched.
+    module docstring) is :class:`~torchagent.nn.GenomeModule`'s step
+    (:meth:`~torchagent.nn.module.CompiledNetwork.network_step`, the same code), reading
+    the memory history of Eq. 2 from its arguments and returning the new one instead of
+    keeping it in buffers: the form ``torch.export`` and ONNX need. The layout and the
+    weights are copied (detached) from the module, which is left untouched.
 
     Args:
         module: the compiled genome.
@@ -128,56 +121,34 @@ class GenomeStep(nn.Module):
         TypeError: ``module`` is not a GenomeModule.
     """
 
-    n_inputs: int
-    n_outputs: int
     n_state: int
-    const_value: Tensor
-    output_index: Tensor
 
     def __init__(self, module: GenomeModule) -> None:
         super().__init__()
         if not isinstance(module, GenomeModule):
             raise TypeError(f"GenomeStep needs a GenomeModule, got {type(module).__name__}")
-        self.n_inputs = module.n_inputs
-        self.n_outputs = module.n_outputs
+        for name in CompiledNetwork.LAYOUT_ATTRIBUTES:
+            value = getattr(module, name)
+            setattr(self, name, list(value) if isinstance(value, list) else value)
         self.n_state = module.n_noninput
-        self.n_const = module.n_const
-        self.dense = module.dense
-        self.layer_kind = list(module.layer_kind)
-        self.layer_memory = list(module.layer_memory)
-        self.node_sizes = list(module.node_sizes)
-        self.layer_width = list(module.layer_width)
+        for name in ("const_value", "output_index", "c1", "c2"):
+            self.register_buffer(name, getattr(module, name).detach().clone())
+        # Cut once here rather than at every step: the exported program holds each piece
+        # as a constant of its own.
+        with torch.no_grad():
+            pieces = module.layer_pieces()
+        self._piece_counts = [len(tensors) for tensors in pieces]
+        for field, tensors in zip(LayerPieces._fields, pieces, strict=True):
+            for k, tensor in enumerate(tensors):
+                self.register_buffer(f"{field}{k}", tensor.detach().clone())
 
-        def keep(name: str, tensor: Tensor) -> None:
-            self.register_buffer(name, tensor.detach().clone())
-
-        weight = module.weight.detach()
-        keep("const_value", module.const_value)
-        keep("output_index", module.output_index)
-        per_node = {
-            "scale": module.scale.split(self.node_sizes),
-            "ramp": module.is_ramp.split(self.node_sizes),
-            "c1": module.c1.split(self.node_sizes),
-            "c2": module.c2.split(self.node_sizes),
-            "keep": module.keep.split(self.node_sizes),
-        }
-        if self.dense:
-            flat = torch.zeros(module.dense_numel, dtype=weight.dtype, device=weight.device)
-            blocks = flat.scatter(0, module.dense_index, weight).split(module.block_numel)
-        else:
-            weights = weight.split(module.edge_sizes)
-            sources = module.src_index.split(module.edge_sizes)
-            targets = module.local_index.split(module.edge_sizes)
-        for li in range(module.n_layers):
-            n = self.node_sizes[li + 1]
-            if self.dense:
-                keep(f"block{li}", blocks[li].view(self.layer_width[li], n))
-            else:
-                keep(f"weight{li}", weights[li])
-                keep(f"source{li}", sources[li])
-                keep(f"target{li}", targets[li])
-            for name, pieces in per_node.items():
-                keep(f"{name}{li}", pieces[li + 1])
+    def _pieces(self) -> LayerPieces:
+        return LayerPieces(
+            *(
+                [self.get_buffer(f"{field}{k}") for k in range(count)]
+                for field, count in zip(LayerPieces._fields, self._piece_counts, strict=True)
+            )
+        )
 
     def forward(
         self, obs: Tensor, u1: Tensor, u2: Tensor, first: Tensor
@@ -194,51 +165,11 @@ class GenomeStep(nn.Module):
             ``(out, u1_new, u2_new)``: outputs ``(batch, n_outputs)`` and the history for
             the next step.
         """
-        buf: dict[str, Tensor] = dict(self.named_buffers())
-        ones = torch.ones_like(obs[:, :1])
         start = first.reshape(-1, 1)
-        parts = [obs, ones]
-        sums: list[Tensor] = []
-        if self.n_const > 0:
-            const = ones * buf["const_value"]
-            parts.append(const)
-            sums.append(torch.zeros_like(const))
-        values = torch.cat(parts, 1)
-        offset = self.n_const
-        for li, kind in enumerate(self.layer_kind):
-            n = self.node_sizes[li + 1]
-            if self.dense:
-                u = values.matmul(buf[f"block{li}"])
-            else:
-                contrib = values.index_select(1, buf[f"source{li}"]) * buf[f"weight{li}"]
-                u = torch.zeros_like(ones.expand(-1, n)).index_add(1, buf[f"target{li}"], contrib)
-            sums.append(u)
-            v = u
-            if self.layer_memory[li]:
-                past = u1[:, offset : offset + n] * buf[f"c1{li}"]
-                past = past + u2[:, offset : offset + n] * buf[f"c2{li}"]
-                # At an episode's first step U(t-1) = U(t-2) = U(t): the differences of
-                # Eq. 2 vanish, so M = 0 keeps U and M = 1, 2 give 0.
-                v = torch.where(start, u * buf[f"keep{li}"], u + past)
-            # A depth of one activation skips the others, as in GenomeModule. The gain 4.9
-            # comes from a buffer of the program's dtype: exporters store a Python scalar
-            # as float32, off by 1e-7 in a float64 program.
-            if kind == _ALL_MOD_SIGMOID:
-                o = torch.sigmoid(v * buf[f"scale{li}"])
-            elif kind == _ALL_SIGMOID:
-                o = torch.sigmoid(v)
-            elif kind == _ALL_RAMP:
-                o = torch.clamp(v, 0.0, 1.0)
-            else:
-                o = torch.sigmoid(v * buf[f"scale{li}"])
-                if kind == _RAMP_MIX:
-                    o = torch.where(buf[f"ramp{li}"], torch.clamp(v, 0.0, 1.0), o)
-            values = torch.cat([values, o], 1)
-            offset += n
+        out, sums = self.network_step(obs, u1, u2, start, False, self._pieces())
         u_now = torch.cat(sums, 1)
         # U(t-2) <- U(t-1), U(t-1) <- U(t); at the first step U(t-1) is U(t) itself.
-        u2_new = torch.where(start, u_now, u1)
-        return values.index_select(1, buf["output_index"]), u_now, u2_new
+        return out, u_now, torch.where(start, u_now, u1)
 
     def example_inputs(self, batch: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Zero observations and history with every row starting an episode."""

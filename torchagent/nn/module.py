@@ -21,16 +21,32 @@ The semantics are those of :mod:`torchagent.reference`, which the tests hold thi
 """
 
 import math
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import torch
 from torch import Tensor, nn
 
 from torchagent import graph
 from torchagent.genome import Activation, EdgeGene, Genome
-from torchagent.nn.activations import SIGMOID_SCALE
 
-__all__ = ["GenomeModule", "Strategy", "compile_genome"]
+__all__ = [
+    "SIGMOID_SCALE",
+    "CompiledNetwork",
+    "GenomeModule",
+    "LayerPieces",
+    "Strategy",
+    "compile_genome",
+]
+
+SIGMOID_SCALE: dict[Activation, float] = {
+    Activation.MOD_SIGMOID: 4.9,
+    Activation.RAMP: 1.0,  # unused: ramp nodes take the clamp branch
+    Activation.SIGMOID: 1.0,
+}
+"""The factor inside the logistic function of each activation of Eq. 1: 4.9 is NEAT's
+modified sigmoid. The modified sigmoid and the sigmoid are both ``sigmoid(scale * v)``, so
+the compiled networks form a depth that mixes them with one ``torch.sigmoid`` and a
+per-node scale; only the ramp is a different function."""
 
 Strategy = Literal["auto", "dense", "sparse"]
 
@@ -67,7 +83,200 @@ def _layer_kind(acts: list[Activation]) -> int:
     return _RAMP_MIX if Activation.RAMP in acts else _LOGISTIC_MIX
 
 
-class GenomeModule(nn.Module):
+class LayerPieces(NamedTuple):
+    """What one step of a :class:`CompiledNetwork` reads per depth, cut once per call from
+    its weights and per-node constants (:meth:`CompiledNetwork.layer_pieces`). Lists are
+    per depth for the edges and per node group (constants first) for the nodes; a list
+    not needed by the network (by its strategy or its activations) is empty."""
+
+    blocks: list[Tensor]
+    """Dense strategy: each depth's weights as a ``(values so far, nodes)`` block."""
+    weights: list[Tensor]
+    """Sparse strategy: each depth's edge weights."""
+    sources: list[Tensor]
+    """Sparse strategy: each depth's edge source positions."""
+    targets: list[Tensor]
+    """Sparse strategy: each depth's edge targets, as positions within the depth."""
+    keep: list[Tensor]
+    """Per node: 1 for M = 0, else 0 (V at an episode's first step is U * keep)."""
+    scales: list[Tensor]
+    """Per node: the factor inside the logistic function (:data:`SIGMOID_SCALE`)."""
+    ramps: list[Tensor]
+    """Per node: whether it is a ramp (for depths that mix ramps and logistics)."""
+
+
+class CompiledNetwork(nn.Module):
+    """A compiled genome's layout and its one time step (section II.A, Eq. 1-2), as a
+    function of explicit state: the one copy of the step math, shared by the stateful
+    :class:`GenomeModule` and the functional step that the exports trace
+    (:class:`torchagent.export.GenomeStep`). The layout (attributes and buffers) is
+    described in :class:`GenomeModule`'s docstring; ``weight`` is a parameter of a
+    GenomeModule and a buffer of a GenomeStep.
+    """
+
+    LAYOUT_ATTRIBUTES: tuple[str, ...] = (
+        "n_inputs",
+        "n_outputs",
+        "n_noninput",
+        "n_const",
+        "n_layers",
+        "dense",
+        "has_memory",
+        "has_ramp_mix",
+        "has_scale",
+        "dense_numel",
+        "edge_sizes",
+        "node_sizes",
+        "layer_width",
+        "block_numel",
+        "layer_kind",
+        "layer_memory",
+    )
+    """The plain attributes :meth:`layer_pieces` and :meth:`network_step` read."""
+
+    n_inputs: int
+    n_outputs: int
+    n_noninput: int
+    n_const: int
+    n_layers: int
+    dense: bool
+    has_memory: bool
+    has_ramp_mix: bool
+    has_scale: bool
+    dense_numel: int
+    edge_sizes: list[int]
+    node_sizes: list[int]
+    layer_width: list[int]
+    block_numel: list[int]
+    layer_kind: list[int]
+    layer_memory: list[bool]
+    weight: Tensor
+    src_index: Tensor
+    output_index: Tensor
+    dense_index: Tensor
+    local_index: Tensor
+    scale: Tensor
+    is_ramp: Tensor
+    c1: Tensor
+    c2: Tensor
+    keep: Tensor
+    const_value: Tensor
+    # GenomeModule's alone; declared here because TorchScript reads the annotations of
+    # one class only, the first in the method resolution order that has some.
+    node_ids: Tensor
+    tgt_index: Tensor
+    activation: Tensor
+    memory: Tensor
+    u1: Tensor
+    u2: Tensor
+
+    def layer_pieces(self) -> LayerPieces:
+        """The weights and per-node constants cut into the pieces each depth reads (a
+        function of ``weight``, so that gradients reach it)."""
+        blocks: list[Tensor] = []
+        weights: list[Tensor] = []
+        sources: list[Tensor] = []
+        targets: list[Tensor] = []
+        if self.dense:
+            flat = torch.zeros(self.dense_numel, dtype=self.weight.dtype, device=self.weight.device)
+            dense = flat.scatter(0, self.dense_index, self.weight).split(self.block_numel)
+            for li in range(self.n_layers):
+                blocks.append(dense[li].view(self.layer_width[li], self.node_sizes[li + 1]))
+        else:
+            weights = list(self.weight.split(self.edge_sizes))
+            sources = list(self.src_index.split(self.edge_sizes))
+            targets = list(self.local_index.split(self.edge_sizes))
+        keep: list[Tensor] = []
+        if self.has_memory:
+            keep = list(self.keep.split(self.node_sizes))
+        scales: list[Tensor] = []
+        if self.has_scale:
+            scales = list(self.scale.split(self.node_sizes))
+        ramps: list[Tensor] = []
+        if self.has_ramp_mix:
+            ramps = list(self.is_ramp.split(self.node_sizes))
+        return LayerPieces(blocks, weights, sources, targets, keep, scales, ramps)
+
+    def network_step(
+        self,
+        obs: Tensor,
+        u1: Tensor,
+        u2: Tensor,
+        first: Tensor | None,
+        all_first: bool,
+        pieces: LayerPieces,
+    ) -> tuple[Tensor, list[Tensor]]:
+        """One time step of every row.
+
+        Args:
+            obs: observations ``(batch, n_inputs)`` in the network's dtype and device.
+            u1: U(t-1), ``(batch, n_noninput)``; not read where a row starts an episode.
+            u2: U(t-2), likewise.
+            first: ``(batch, 1)`` bool, True where a row starts an episode; None where no
+                row does or, with ``all_first``, every row does.
+            all_first: every row starts an episode: ``u1`` and ``u2`` are not read (they
+                may be empty).
+            pieces: :meth:`layer_pieces`.
+
+        Returns:
+            The output nodes' values ``(batch, n_outputs)``, and the input sums U(t) of
+            the non-input nodes as ``(batch, n)`` pieces in position order, to be
+            concatenated into the next step's U(t-1).
+        """
+        # Exporter-friendly forms: the batch size comes from obs (a dynamic dimension).
+        ones = torch.ones_like(obs[:, :1])
+        parts = [obs, ones]
+        sums: list[Tensor] = []
+        if self.n_const > 0:
+            const = ones * self.const_value
+            parts.append(const)
+            sums.append(torch.zeros_like(const))
+        values = torch.cat(parts, 1)
+        history: list[Tensor] = []
+        if self.has_memory and not all_first:
+            history = (self.c1 * u1 + self.c2 * u2).split(self.node_sizes, 1)
+        keep, scales, ramps = pieces.keep, pieces.scales, pieces.ramps
+
+        for li in range(self.n_layers):
+            n = self.node_sizes[li + 1]
+            if self.dense:
+                u = values.matmul(pieces.blocks[li])
+            else:
+                contrib = values.index_select(1, pieces.sources[li]) * pieces.weights[li]
+                u = torch.zeros_like(ones.expand(-1, n)).index_add(1, pieces.targets[li], contrib)
+            sums.append(u)
+            v = u
+            if self.layer_memory[li]:
+                # At an episode's first step U(t-1) = U(t-2) = U(t): the differences of
+                # Eq. 2 vanish, so M = 0 keeps U and M = 1, 2 give 0 (V = U * keep).
+                if all_first:
+                    v = u * keep[li + 1]
+                elif first is None:
+                    v = u + history[li + 1]
+                else:
+                    v = torch.where(first, u * keep[li + 1], u + history[li + 1])
+            # A depth of one activation skips the others. The gain 4.9 comes from a
+            # buffer of the network's dtype: exporters store a Python scalar as float32,
+            # off by 1e-7 in a float64 program. The kinds are spelled as literals because
+            # TorchScript cannot read globals.
+            kind = self.layer_kind[li]
+            if kind == 0:  # _ALL_MOD_SIGMOID
+                o = torch.sigmoid(v * scales[li + 1])
+            elif kind == 1:  # _ALL_SIGMOID
+                o = torch.sigmoid(v)
+            elif kind == 2:  # _ALL_RAMP
+                o = torch.clamp(v, 0.0, 1.0)
+            elif kind == 3:  # _LOGISTIC_MIX
+                o = torch.sigmoid(v * scales[li + 1])
+            else:  # _RAMP_MIX
+                o = torch.where(
+                    ramps[li + 1], torch.clamp(v, 0.0, 1.0), torch.sigmoid(v * scales[li + 1])
+                )
+            values = torch.cat([values, o], 1)
+        return values.index_select(1, self.output_index), sums
+
+
+class GenomeModule(CompiledNetwork):
     """A genome's network as a stateful ``nn.Module``, one time step per call.
 
     Maps observations ``(batch, n_inputs)`` to outputs ``(batch, n_outputs)`` (or
@@ -107,40 +316,6 @@ class GenomeModule(nn.Module):
 
     # Plain-Python attributes: TorchScript need not (and cannot) type them.
     __jit_ignored_attributes__ = ["genome", "innovations", "_compiled_weights"]
-
-    n_inputs: int
-    n_outputs: int
-    n_noninput: int
-    n_const: int
-    n_layers: int
-    dense: bool
-    has_memory: bool
-    has_ramp_mix: bool
-    has_scale_mix: bool
-    dense_numel: int
-    edge_sizes: list[int]
-    node_sizes: list[int]
-    layer_width: list[int]
-    block_numel: list[int]
-    layer_kind: list[int]
-    layer_memory: list[bool]
-    weight: nn.Parameter
-    node_ids: Tensor
-    src_index: Tensor
-    tgt_index: Tensor
-    output_index: Tensor
-    activation: Tensor
-    memory: Tensor
-    dense_index: Tensor
-    local_index: Tensor
-    scale: Tensor
-    is_ramp: Tensor
-    c1: Tensor
-    c2: Tensor
-    keep: Tensor
-    const_value: Tensor
-    u1: Tensor
-    u2: Tensor
 
     def __init__(
         self,
@@ -226,7 +401,9 @@ class GenomeModule(nn.Module):
         ]
         self.has_memory = any(self.layer_memory)
         self.has_ramp_mix = _RAMP_MIX in self.layer_kind
-        self.has_scale_mix = self.has_ramp_mix or _LOGISTIC_MIX in self.layer_kind
+        self.has_scale = any(
+            k in (_ALL_MOD_SIGMOID, _LOGISTIC_MIX, _RAMP_MIX) for k in self.layer_kind
+        )
 
         self.weight = nn.Parameter(
             torch.tensor([e.weight for e in edges], dtype=dtype, device=device)
@@ -332,69 +509,8 @@ class GenomeModule(nn.Module):
             )
         dtype = self.weight.dtype
         device = self.weight.device
-        parts = [
-            obs.to(device=device, dtype=dtype),
-            torch.ones(batch, 1, dtype=dtype, device=device),
-        ]
-        sums: list[Tensor] = []
-        if self.n_const > 0:
-            parts.append(self.const_value.expand(batch, self.n_const))
-            sums.append(torch.zeros(batch, self.n_const, dtype=dtype, device=device))
-        values = torch.cat(parts, 1)
-
-        # Per-call splits into per-depth pieces: one op each instead of a slice per depth.
-        blocks: list[Tensor] = []
-        weights: list[Tensor] = []
-        sources: list[Tensor] = []
-        targets: list[Tensor] = []
-        if self.dense:
-            flat = torch.zeros(self.dense_numel, dtype=dtype, device=device)
-            blocks = flat.scatter(0, self.dense_index, self.weight).split(self.block_numel)
-        else:
-            weights = self.weight.split(self.edge_sizes)
-            sources = self.src_index.split(self.edge_sizes)
-            targets = self.local_index.split(self.edge_sizes)
-        history: list[Tensor] = []
-        if self.has_memory:
-            if first:
-                # U(t-1) = U(t-2) = U(t): every difference of Eq. 2 is zero.
-                history = self.keep.split(self.node_sizes)
-            else:
-                history = (self.c1 * self.u1 + self.c2 * self.u2).split(self.node_sizes, 1)
-        scales: list[Tensor] = []
-        if self.has_scale_mix:
-            scales = self.scale.split(self.node_sizes)
-        ramps: list[Tensor] = []
-        if self.has_ramp_mix:
-            ramps = self.is_ramp.split(self.node_sizes)
-
-        for li in range(self.n_layers):
-            n = self.node_sizes[li + 1]
-            if self.dense:
-                u = values.mm(blocks[li].view(self.layer_width[li], n))
-            else:
-                contrib = values.index_select(1, sources[li]) * weights[li]
-                u = torch.zeros(batch, n, dtype=dtype, device=device)
-                u = u.index_add(1, targets[li], contrib)
-            sums.append(u)
-            v = u
-            if self.layer_memory[li]:
-                v = u * history[li + 1] if first else u + history[li + 1]
-            kind = self.layer_kind[li]
-            if kind == 0:  # _ALL_MOD_SIGMOID
-                o = torch.sigmoid(v * 4.9)
-            elif kind == 1:  # _ALL_SIGMOID
-                o = torch.sigmoid(v)
-            elif kind == 2:  # _ALL_RAMP
-                o = torch.clamp(v, 0.0, 1.0)
-            elif kind == 3:  # _LOGISTIC_MIX
-                o = torch.sigmoid(v * scales[li + 1])
-            else:  # _RAMP_MIX
-                o = torch.where(
-                    ramps[li + 1], torch.clamp(v, 0.0, 1.0), torch.sigmoid(v * scales[li + 1])
-                )
-            values = torch.cat([values, o], 1)
-
+        x = obs.to(device=device, dtype=dtype)
+        out, sums = self.network_step(x, self.u1, self.u2, None, first, self.layer_pieces())
         if self.has_memory:
             u_now = torch.cat(sums, 1)
             # U(t-2) <- U(t-1), U(t-1) <- U(t); at the first step U(t-1) is U(t) itself.
@@ -404,7 +520,7 @@ class GenomeModule(nn.Module):
             # Without memory nodes the history is never read; only its batch size counts.
             self.u1 = torch.zeros(batch, self.n_noninput, dtype=dtype, device=device)
             self.u2 = self.u1
-        return values.index_select(1, self.output_index)
+        return out
 
     # ------------------------------------------------------------------ python side
     def to_genome(self) -> Genome:

@@ -1,8 +1,9 @@
-"""The numba kernels of :class:`torchagent.nn.population.PopulationNet` (its CPU fast path).
+"""The numba kernels of :mod:`torchagent.nn.numba_backend` (the CPU fast path of
+:class:`~torchagent.nn.population.PopulationNet`).
 
 Imported only when a numba-backed population net is first built, so that ``import
-torchagent`` neither needs numba nor pays for importing it; each kernel is compiled on its
-first call (``njit`` without a signature), once per process and state dtype.
+torchagent`` does not pay for importing numba; each kernel is compiled on its first call
+(``njit`` without a signature), once per process and state dtype.
 
 Both kernels are one loop over genomes (parallel or serial, see the end of the file) that
 walks a genome's computed nodes in topological order, each node's incoming edges in CSR
