@@ -242,6 +242,11 @@ class AgentConfig:
         return cls(**dict(data))
 
 
+DEFAULTS = AgentConfig()
+"""The defaults, the one source of every default value: functions of the algorithm that
+take a hyperparameter default to ``DEFAULTS.<field>``, never to a literal of their own."""
+
+
 def _check_type(name: str, value: Any, hint: Any) -> None:
     args = get_args(hint)
     if args and all(isinstance(a, str) for a in args):  # a Literal of strings

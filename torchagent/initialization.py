@@ -13,7 +13,7 @@ from typing import get_args
 
 import numpy as np
 
-from torchagent.config import Topology
+from torchagent.config import DEFAULTS, Topology
 from torchagent.genome import EdgeGene, Genome, NodeGene
 from torchagent.innovation import InnovationRegistry
 from torchagent.mutation import _activation, _check_sigma, _memory, _sorted_edges, _sorted_nodes
@@ -110,7 +110,7 @@ def initial_population(
     topology: Topology = "agent",
     seed_genome: Genome | None = None,
     memory: bool = True,
-    sigma: float = 0.2,
+    sigma: float = DEFAULTS.weight_sigma,
 ) -> list[Genome]:
     """The initial population (section II.B).
 

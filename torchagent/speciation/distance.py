@@ -29,6 +29,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from torchagent.config import DEFAULTS
 from torchagent.genome import Activation, Genome
 
 N_COUNTS = 15
@@ -161,8 +162,8 @@ def _combine(
 def distance(
     a: np.ndarray | Sequence[int],
     b: np.ndarray | Sequence[int],
-    alpha_p: float = 0.5,
-    alpha_e: float = 0.5,
+    alpha_p: float = DEFAULTS.alpha_p,
+    alpha_e: float = DEFAULTS.alpha_e,
 ) -> float:
     """The distance d_AB of Eq. 5 between two count vectors.
 
@@ -189,7 +190,9 @@ def distance(
     return float(_combine(lp, le, alpha_p, alpha_e))
 
 
-def distance_weights(alpha_p: float = 0.5, alpha_e: float = 0.5) -> np.ndarray:
+def distance_weights(
+    alpha_p: float = DEFAULTS.alpha_p, alpha_e: float = DEFAULTS.alpha_e
+) -> np.ndarray:
     """The weight of every count-vector column in Eq. 5: ``alpha_P`` for the node counts,
     ``alpha_E`` for the edge counts, so ``np.abs(a - b) @ distance_weights(...)`` is d_AB.
 
@@ -210,7 +213,9 @@ def distance_weights(alpha_p: float = 0.5, alpha_e: float = 0.5) -> np.ndarray:
 
 
 def distance_matrix(
-    vectors: np.ndarray | Sequence[Sequence[int]], alpha_p: float = 0.5, alpha_e: float = 0.5
+    vectors: np.ndarray | Sequence[Sequence[int]],
+    alpha_p: float = DEFAULTS.alpha_p,
+    alpha_e: float = DEFAULTS.alpha_e,
 ) -> np.ndarray:
     """All pairwise distances of Eq. 5, as a dense ``(N, N)`` matrix.
 

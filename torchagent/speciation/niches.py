@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from torchagent.config import DEFAULTS
 from torchagent.speciation.distance import N_NODE_COUNTS, _as_counts, _combine
 from torchagent.speciation.tree import SpanningTree, spanning_tree
 
@@ -50,8 +51,8 @@ def speciate(
     fitness: np.ndarray | Sequence[float] | None,
     n_niches: int,
     *,
-    alpha_p: float = 0.5,
-    alpha_e: float = 0.5,
+    alpha_p: float = DEFAULTS.alpha_p,
+    alpha_e: float = DEFAULTS.alpha_e,
     tree: SpanningTree | None = None,
 ) -> Niches:
     """Split a population into niches around its most unique genomes (section II.C).
@@ -133,7 +134,7 @@ def niche_sizes(
     assignment: np.ndarray | Sequence[int],
     fitness: np.ndarray | Sequence[float],
     total: int,
-    min_size: int = 2,
+    min_size: int = DEFAULTS.min_niche_size,
     n_niches: int | None = None,
 ) -> np.ndarray:
     """How many genomes each niche gets in the next generation (fitness sharing, II.C).

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from torchagent.config import DEFAULTS
 from torchagent.speciation.distance import (
     N_COUNTS,
     N_NODE_COUNTS,
@@ -59,8 +60,8 @@ class SpanningTree:
     counts: np.ndarray
     parent: np.ndarray
     weight: np.ndarray
-    alpha_p: float = 0.5
-    alpha_e: float = 0.5
+    alpha_p: float = DEFAULTS.alpha_p
+    alpha_e: float = DEFAULTS.alpha_e
 
     @property
     def length(self) -> float:
@@ -99,7 +100,9 @@ def _dedup(v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarra
 
 
 def spanning_tree(
-    vectors: np.ndarray | Sequence[Sequence[int]], alpha_p: float = 0.5, alpha_e: float = 0.5
+    vectors: np.ndarray | Sequence[Sequence[int]],
+    alpha_p: float = DEFAULTS.alpha_p,
+    alpha_e: float = DEFAULTS.alpha_e,
 ) -> SpanningTree:
     """A minimum spanning tree of the complete graph of Eq. 5 distances (Eq. 6).
 
@@ -226,7 +229,9 @@ def _prim_rows(
 
 
 def uniqueness(
-    vectors: np.ndarray | Sequence[Sequence[int]], alpha_p: float = 0.5, alpha_e: float = 0.5
+    vectors: np.ndarray | Sequence[Sequence[int]],
+    alpha_p: float = DEFAULTS.alpha_p,
+    alpha_e: float = DEFAULTS.alpha_e,
 ) -> np.ndarray:
     """The uniqueness of every genome, u_A = min over B != A of d_AB (Eq. 3).
 
