@@ -242,11 +242,6 @@ class AgentConfig:
         return cls(**dict(data))
 
 
-DEFAULTS = AgentConfig()
-"""The defaults, the one source of every default value: functions of the algorithm that
-take a hyperparameter default to ``DEFAULTS.<field>``, never to a literal of their own."""
-
-
 def _check_type(name: str, value: Any, hint: Any) -> None:
     args = get_args(hint)
     if args and all(isinstance(a, str) for a in args):  # a Literal of strings
@@ -277,3 +272,8 @@ def _in_range(cfg: AgentConfig, name: str, low: float, high: float) -> None:
     value = getattr(cfg, name)
     if not low <= value <= high:
         raise ValueError(f"{name} must be in [{low}, {high}], got {value}")
+
+
+DEFAULTS = AgentConfig()
+"""The defaults, the one source of every default value: functions of the algorithm that
+take a hyperparameter default to ``DEFAULTS.<field>``, never to a literal of their own."""
