@@ -82,9 +82,11 @@ class EpisodicProblem:
         compact: bool = True,
         scale_observations: bool = True,
     ) -> None:
-        if isinstance(scenarios, bool) or not isinstance(scenarios, (int, np.integer)) or scenarios < 1:
+        integer = isinstance(scenarios, (int, np.integer)) and not isinstance(scenarios, bool)
+        if not integer or scenarios < 1:
             raise ValueError(f"scenarios must be an integer >= 1, got {scenarios!r}")
-        for flag, value in (("progressive", progressive), ("scale_observations", scale_observations)):
+        flags = {"progressive": progressive, "scale_observations": scale_observations}
+        for flag, value in flags.items():
             if not isinstance(value, bool):
                 raise ValueError(f"{flag} must be a bool (true/false), got {value!r}")
         if (
