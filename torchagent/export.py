@@ -131,7 +131,7 @@ class GenomeStep(CompiledNetwork):
             value = getattr(module, name)
             setattr(self, name, list(value) if isinstance(value, list) else value)
         self.n_state = module.n_noninput
-        for name in ("const_value", "output_index", "c1", "c2"):
+        for name in CompiledNetwork.LAYOUT_BUFFERS:
             self.register_buffer(name, getattr(module, name).detach().clone())
         # Cut once here rather than at every step: the exported program holds each piece
         # as a constant of its own.

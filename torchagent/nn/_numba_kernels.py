@@ -14,10 +14,10 @@ form. They differ in how a genome's environments are laid out:
 - ``_step_lanes``, several: a genome's environments are padded to a multiple of
   :data:`LANES` and node values are a ``(genomes, slots, lanes)`` block. Every edge then
   updates ``LANES`` independent register accumulators from adjacent values: eight
-  independent add chains instead of a store and reload per edge and environment, which
-  measured about 1.3x faster than a loop over the environment count (numba leaves LLVM's
-  SLP vectoriser off, so neither form becomes vector code). The padding lanes compute on
-  zero observations and are never read back.
+  independent add chains instead of a store and reload per edge and environment (numba
+  leaves LLVM's SLP vectoriser off, so a loop over the environment count does not become
+  vector code either). The padding lanes compute on zero observations and are never read
+  back.
 
 fastmath stays off: it would let LLVM reassociate the edge sums and flush subnormals, so the
 fast path would no longer add the terms in the reference's order. ``cache=False``: a cache

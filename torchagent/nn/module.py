@@ -17,6 +17,11 @@ Two ways to form a depth's input sums U give the same numbers:
   and ``index_add``-s them into the targets. Work proportional to the edge count: the
   choice once the dense blocks would be much larger than the edge list.
 
+The step itself is written once, in :meth:`CompiledNetwork.network_step`, with the memory
+history as arguments: :class:`GenomeModule` keeps the history in buffers between calls,
+and :class:`torchagent.export.GenomeStep` (what ``torch.export`` and ONNX trace) passes it
+in and out.
+
 The semantics are those of :mod:`torchagent.reference`, which the tests hold this module to.
 """
 
@@ -48,6 +53,8 @@ modified sigmoid. The modified sigmoid and the sigmoid are both ``sigmoid(scale 
 the compiled networks form a depth that mixes them with one ``torch.sigmoid`` and a
 per-node scale; only the ramp is a different function."""
 
+_MOD_SIGMOID_SCALE = SIGMOID_SCALE[Activation.MOD_SIGMOID]
+
 Strategy = Literal["auto", "dense", "sparse"]
 
 # V = U + c1 * U(t-1) + c2 * U(t-2) reproduces Eq. 2 for each memory type (dt = 1).
@@ -55,7 +62,7 @@ _C1: dict[int, float] = {0: 0.0, 1: -1.0, 2: -2.0}
 _C2: dict[int, float] = {0: 0.0, 1: 0.0, 2: 1.0}
 
 # Per-depth activation mix (``layer_kind``), so that a depth of one function skips the
-# others; forward spells them as literals because TorchScript cannot read globals.
+# others; network_step spells them as literals because TorchScript cannot read globals.
 _ALL_MOD_SIGMOID = 0
 _ALL_SIGMOID = 1
 _ALL_RAMP = 2
@@ -84,10 +91,9 @@ def _layer_kind(acts: list[Activation]) -> int:
 
 
 class LayerPieces(NamedTuple):
-    """What one step of a :class:`CompiledNetwork` reads per depth, cut once per call from
-    its weights and per-node constants (:meth:`CompiledNetwork.layer_pieces`). Lists are
-    per depth for the edges and per node group (constants first) for the nodes; a list
-    not needed by the network (by its strategy or its activations) is empty."""
+    """What one step of a :class:`CompiledNetwork` reads per depth, cut from its weights
+    and per-node constants (:meth:`CompiledNetwork.layer_pieces`); the lists the network
+    does not use (by its strategy or its activations) are empty."""
 
     blocks: list[Tensor]
     """Dense strategy: each depth's weights as a ``(values so far, nodes)`` block."""
@@ -97,12 +103,11 @@ class LayerPieces(NamedTuple):
     """Sparse strategy: each depth's edge source positions."""
     targets: list[Tensor]
     """Sparse strategy: each depth's edge targets, as positions within the depth."""
-    keep: list[Tensor]
-    """Per node: 1 for M = 0, else 0 (V at an episode's first step is U * keep)."""
     scales: list[Tensor]
-    """Per node: the factor inside the logistic function (:data:`SIGMOID_SCALE`)."""
+    """Per node group (the constants first, then each depth): the factor inside the
+    logistic function (:data:`SIGMOID_SCALE`), for depths that mix activations."""
     ramps: list[Tensor]
-    """Per node: whether it is a ramp (for depths that mix ramps and logistics)."""
+    """Per node group: whether each node is a ramp, for depths that mix ramps in."""
 
 
 class CompiledNetwork(nn.Module):
@@ -111,7 +116,9 @@ class CompiledNetwork(nn.Module):
     :class:`GenomeModule` and the functional step that the exports trace
     (:class:`torchagent.export.GenomeStep`). The layout (attributes and buffers) is
     described in :class:`GenomeModule`'s docstring; ``weight`` is a parameter of a
-    GenomeModule and a buffer of a GenomeStep.
+    GenomeModule and a buffer of a GenomeStep. Subclasses declare no annotations of their
+    own: TorchScript reads those of the first class in the method resolution order that
+    has some.
     """
 
     LAYOUT_ATTRIBUTES: tuple[str, ...] = (
@@ -123,7 +130,7 @@ class CompiledNetwork(nn.Module):
         "dense",
         "has_memory",
         "has_ramp_mix",
-        "has_scale",
+        "has_scale_mix",
         "dense_numel",
         "edge_sizes",
         "node_sizes",
@@ -134,6 +141,18 @@ class CompiledNetwork(nn.Module):
     )
     """The plain attributes :meth:`layer_pieces` and :meth:`network_step` read."""
 
+    LAYOUT_BUFFERS: tuple[str, ...] = (
+        "output_index",
+        "c1",
+        "c2",
+        "keep",
+        "mod_sigmoid_scale",
+        "const_value",
+    )
+    """The buffers :meth:`network_step` reads besides the pieces (:meth:`layer_pieces`
+    reads ``weight``, ``dense_index``, ``src_index``, ``local_index``, ``scale`` and
+    ``is_ramp``)."""
+
     n_inputs: int
     n_outputs: int
     n_noninput: int
@@ -142,7 +161,7 @@ class CompiledNetwork(nn.Module):
     dense: bool
     has_memory: bool
     has_ramp_mix: bool
-    has_scale: bool
+    has_scale_mix: bool
     dense_numel: int
     edge_sizes: list[int]
     node_sizes: list[int]
@@ -161,8 +180,8 @@ class CompiledNetwork(nn.Module):
     c2: Tensor
     keep: Tensor
     const_value: Tensor
-    # GenomeModule's alone; declared here because TorchScript reads the annotations of
-    # one class only, the first in the method resolution order that has some.
+    mod_sigmoid_scale: Tensor
+    # GenomeModule's alone, declared here for TorchScript (see the class docstring).
     node_ids: Tensor
     tgt_index: Tensor
     activation: Tensor
@@ -171,8 +190,8 @@ class CompiledNetwork(nn.Module):
     u2: Tensor
 
     def layer_pieces(self) -> LayerPieces:
-        """The weights and per-node constants cut into the pieces each depth reads (a
-        function of ``weight``, so that gradients reach it)."""
+        """The weights and per-node constants cut into the pieces each depth reads: a
+        function of ``weight``, so that gradients reach it."""
         blocks: list[Tensor] = []
         weights: list[Tensor] = []
         sources: list[Tensor] = []
@@ -186,16 +205,13 @@ class CompiledNetwork(nn.Module):
             weights = list(self.weight.split(self.edge_sizes))
             sources = list(self.src_index.split(self.edge_sizes))
             targets = list(self.local_index.split(self.edge_sizes))
-        keep: list[Tensor] = []
-        if self.has_memory:
-            keep = list(self.keep.split(self.node_sizes))
         scales: list[Tensor] = []
-        if self.has_scale:
+        if self.has_scale_mix:
             scales = list(self.scale.split(self.node_sizes))
         ramps: list[Tensor] = []
         if self.has_ramp_mix:
             ramps = list(self.is_ramp.split(self.node_sizes))
-        return LayerPieces(blocks, weights, sources, targets, keep, scales, ramps)
+        return LayerPieces(blocks, weights, sources, targets, scales, ramps)
 
     def network_step(
         self,
@@ -216,63 +232,66 @@ class CompiledNetwork(nn.Module):
                 row does or, with ``all_first``, every row does.
             all_first: every row starts an episode: ``u1`` and ``u2`` are not read (they
                 may be empty).
-            pieces: :meth:`layer_pieces`.
+            pieces: :meth:`layer_pieces` (GenomeModule cuts them at every call, for the
+                gradients; the exports once).
 
         Returns:
             The output nodes' values ``(batch, n_outputs)``, and the input sums U(t) of
             the non-input nodes as ``(batch, n)`` pieces in position order, to be
             concatenated into the next step's U(t-1).
         """
-        # Exporter-friendly forms: the batch size comes from obs (a dynamic dimension).
-        ones = torch.ones_like(obs[:, :1])
-        parts = [obs, ones]
+        batch = obs.size(0)
+        parts = [obs, obs.new_ones(batch, 1)]
         sums: list[Tensor] = []
         if self.n_const > 0:
-            const = ones * self.const_value
-            parts.append(const)
-            sums.append(torch.zeros_like(const))
+            parts.append(self.const_value.expand(batch, self.n_const))
+            sums.append(obs.new_zeros(batch, self.n_const))
         values = torch.cat(parts, 1)
         history: list[Tensor] = []
         if self.has_memory and not all_first:
             history = (self.c1 * u1 + self.c2 * u2).split(self.node_sizes, 1)
-        keep, scales, ramps = pieces.keep, pieces.scales, pieces.ramps
 
+        start = self.n_const  # the depth's first non-input position
         for li in range(self.n_layers):
             n = self.node_sizes[li + 1]
+            end = start + n
             if self.dense:
                 u = values.matmul(pieces.blocks[li])
             else:
                 contrib = values.index_select(1, pieces.sources[li]) * pieces.weights[li]
-                u = torch.zeros_like(ones.expand(-1, n)).index_add(1, pieces.targets[li], contrib)
+                u = obs.new_zeros(batch, n).index_add(1, pieces.targets[li], contrib)
             sums.append(u)
             v = u
             if self.layer_memory[li]:
                 # At an episode's first step U(t-1) = U(t-2) = U(t): the differences of
                 # Eq. 2 vanish, so M = 0 keeps U and M = 1, 2 give 0 (V = U * keep).
                 if all_first:
-                    v = u * keep[li + 1]
+                    v = u * self.keep[start:end]
                 elif first is None:
                     v = u + history[li + 1]
                 else:
-                    v = torch.where(first, u * keep[li + 1], u + history[li + 1])
-            # A depth of one activation skips the others. The gain 4.9 comes from a
-            # buffer of the network's dtype: exporters store a Python scalar as float32,
-            # off by 1e-7 in a float64 program. The kinds are spelled as literals because
-            # TorchScript cannot read globals.
+                    v = torch.where(first, u * self.keep[start:end], u + history[li + 1])
+            # A depth of one activation skips the others. The gains come from buffers of
+            # the network's dtype: exporters store a Python scalar as float32, off by 1e-7
+            # in a float64 program. The kinds are spelled as literals because TorchScript
+            # cannot read globals.
             kind = self.layer_kind[li]
             if kind == 0:  # _ALL_MOD_SIGMOID
-                o = torch.sigmoid(v * scales[li + 1])
+                o = torch.sigmoid(v * self.mod_sigmoid_scale)
             elif kind == 1:  # _ALL_SIGMOID
                 o = torch.sigmoid(v)
             elif kind == 2:  # _ALL_RAMP
                 o = torch.clamp(v, 0.0, 1.0)
             elif kind == 3:  # _LOGISTIC_MIX
-                o = torch.sigmoid(v * scales[li + 1])
+                o = torch.sigmoid(v * pieces.scales[li + 1])
             else:  # _RAMP_MIX
                 o = torch.where(
-                    ramps[li + 1], torch.clamp(v, 0.0, 1.0), torch.sigmoid(v * scales[li + 1])
+                    pieces.ramps[li + 1],
+                    torch.clamp(v, 0.0, 1.0),
+                    torch.sigmoid(v * pieces.scales[li + 1]),
                 )
             values = torch.cat([values, o], 1)
+            start = end
         return values.index_select(1, self.output_index), sums
 
 
@@ -401,9 +420,7 @@ class GenomeModule(CompiledNetwork):
         ]
         self.has_memory = any(self.layer_memory)
         self.has_ramp_mix = _RAMP_MIX in self.layer_kind
-        self.has_scale = any(
-            k in (_ALL_MOD_SIGMOID, _LOGISTIC_MIX, _RAMP_MIX) for k in self.layer_kind
-        )
+        self.has_scale_mix = self.has_ramp_mix or _LOGISTIC_MIX in self.layer_kind
 
         self.weight = nn.Parameter(
             torch.tensor([e.weight for e in edges], dtype=dtype, device=device)
@@ -439,6 +456,7 @@ class GenomeModule(CompiledNetwork):
             ),
             "local_index": index([local[e.target] for e in edges]),
             "scale": floats(self._scale_values),
+            "mod_sigmoid_scale": torch.tensor(_MOD_SIGMOID_SCALE, dtype=dtype, device=device),
             "is_ramp": torch.tensor(
                 [a == Activation.RAMP for a in acts], dtype=torch.bool, device=device
             ),
@@ -563,6 +581,9 @@ class GenomeModule(CompiledNetwork):
     def _apply(self, fn: Any, recurse: bool = True) -> "GenomeModule":  # noqa: UP037
         super()._apply(fn, recurse)
         self.scale = torch.tensor(self._scale_values, dtype=self.scale.dtype).to(self.scale.device)
+        self.mod_sigmoid_scale = torch.tensor(
+            _MOD_SIGMOID_SCALE, dtype=self.scale.dtype, device=self.scale.device
+        )
         return self
 
     def extra_repr(self) -> str:

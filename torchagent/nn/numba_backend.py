@@ -4,8 +4,8 @@ Compiled CPU loops, parallel over genomes, that walk each genome's incoming edge
 topological order for all of its environments at once (the kernels are in
 :mod:`torchagent.nn._numba_kernels`), over the flat arrays of a
 :class:`~torchagent.nn.program.Program` as they are. Inference only: the weights' values
-are read, no autograd is recorded. A kernel compiles on its first call (a few seconds, once
-per process, dtype and kernel); :func:`~torchagent.nn.population.warm_up_numba` does it
+are read, no autograd is recorded. A kernel compiles on its first call (once per process,
+dtype and kernel); :func:`~torchagent.nn.population.warm_up_numba` does it
 ahead of time and reports the time.
 """
 
