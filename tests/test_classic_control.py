@@ -483,7 +483,7 @@ def test_compiled_step_equals_the_python_loop_bit_for_bit(
     ``pow`` on Python floats, as Gymnasium's scalars) on random states (for Acrobot wrapped
     angles and clipped velocities), non-finite values and both flag values: compilation
     must change no bit (no fast-math, no ``pow(x, 2.0)`` turned into ``x * x``)."""
-    from problems.classic_control import _physics, acrobot, batched
+    from problems.classic_control import _physics, batched
 
     physics = batched._PHYSICS[task]()
     rng = np.random.default_rng(0)
@@ -500,9 +500,8 @@ def test_compiled_step_equals_the_python_loop_bit_for_bit(
     state[:, :4] = np.array([np.nan, 30.0, -50.0, 7.0])[None, :]
     action = rng.integers(0, n_actions, n)
     flag = rng.random(n) < 0.5
-    assert _physics.jit(acrobot._acrobot_loop) is not None  # numba is here
     got = physics.np_step(state, flag, action)
-    monkeypatch.setattr(_physics, "jit", lambda fn: None)  # as without numba
+    monkeypatch.setattr(_physics, "jit", lambda fn: fn)  # the same loop, as Python
     expected = physics.np_step(state, flag, action)
     for name, ours, theirs in zip(
         ("state", "flag", "obs", "reward", "terminated"), got, expected, strict=True

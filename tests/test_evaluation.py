@@ -320,9 +320,9 @@ def test_compaction_changes_no_return_and_no_step_count(
 
 
 def test_uncompiled_bookkeeping_gives_the_same_rollout(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Without numba the rollout runs the same bookkeeping function in Python: the same
-    returns and step counts, a failing row included."""
-    from torchagent import evaluation
+    """The compiled bookkeeping is the Python function it compiles: run as Python, the
+    same returns and step counts, a failing row included."""
+    from torchagent.evaluation import rollout as rollout_module
 
     genomes = population(3, 2, 2)
 
@@ -338,7 +338,7 @@ def test_uncompiled_bookkeeping_gives_the_same_rollout(monkeypatch: pytest.Monke
         )
 
     compiled = play()
-    monkeypatch.setattr(evaluation, "jit", lambda fn: None)  # as without numba
+    monkeypatch.setattr(rollout_module, "jit", lambda fn: fn)  # the same loop, as Python
     plain = play()
     np.testing.assert_array_equal(plain.returns, compiled.returns)
     np.testing.assert_array_equal(plain.steps, compiled.steps)

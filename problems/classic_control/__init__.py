@@ -27,7 +27,7 @@ Two backends (their speeds: ``benchmarks/envs.py``):
   (:mod:`problems.classic_control._float32`; Acrobot's libm ``pow``). So observations
   (float32), rewards (float64), ``terminated``, ``truncated`` and the float64 state equal
   Gymnasium's exactly. Acrobot, the costliest task, and CartPole step in per-copy loops
-  compiled by numba on first use (run as plain Python without numba), which pay no numpy
+  compiled by numba on first use, which pay no numpy
   per-call overhead at the few copies of a progressive evaluation's later rounds; the
   other three tasks are cheap enough as numpy array operations.
 - ``"torch"``, differentiable and device-agnostic: the same equations in one torch dtype

@@ -88,7 +88,7 @@ def rollout(
     pos: np.ndarray | None = None  # where the net's rows sit in ``held``; None: all of them
     last: np.ndarray | None = None  # the last actions of every held row
     ended = False  # whether some episode ended at the last step (compaction looks then)
-    account = jit(_account) or _account  # compiled: one call, not a dozen numpy ops
+    account = jit(_account)  # compiled: one call, not a dozen numpy ops
     t = 0
     with torch.no_grad():
         while True:
