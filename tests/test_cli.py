@@ -201,7 +201,8 @@ def test_run_acrobot_on_a_tiny_budget(tmp_path: Path) -> None:
     )
     assert out.returncode == 0, out.stderr
     state = load_checkpoint(run_dir / "checkpoints" / "latest.pt")
-    assert state.config.scenarios == 2 and len(state.problem_state["scenario_seeds"]) == 2
+    assert state.problem_settings["scenarios"] == 2
+    assert len(state.problem_state["scenario_seeds"]) == 2
     assert state.episodes > 0 and state.env_steps >= state.episodes
     # Acrobot returns lie in [-500, 0].
     assert -500.0 <= state.champion.fitness <= 0.0  # type: ignore[union-attr]
