@@ -153,11 +153,12 @@ def test_problems_lists_xor() -> None:
         (["resume", "/nonexistent/run"], "no run directory"),
     ],
 )
-def test_bad_input_is_one_line_and_status_2(args: list[str], message: str) -> None:
-    out = cli(*args)
+def test_bad_input_is_one_line_and_status_2(args: list[str], message: str, tmp_path: Path) -> None:
+    out = cli(*args, cwd=tmp_path)  # where a run would write runs/NAME-seed0
     assert out.returncode == 2
     assert message in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "runs").exists()  # nothing was written
 
 
 def test_existing_run_directory_is_never_overwritten(tmp_path: Path) -> None:
@@ -305,7 +306,9 @@ def test_evaluation_settings_are_part_of_the_run_directory(tmp_path: Path) -> No
     assert state.problem_settings == run.settings
     assert len(state.problem_state["scenario_seeds"]) == 2
     # The old layout: no [problem] table, the settings among the config's fields.
-    old = text.replace(problem_table, "\n").replace("[config]\n", "[config]\nscenarios = 2\n")
+    old = text.replace("[problem]" + problem_table, "").replace(
+        "[config]\n", "[config]\nscenarios = 2\n"
+    )
     (run_dir / "config.toml").write_text(old)
     run = _read_run(run_dir)
     assert run.settings["scenarios"] == 2 and run.settings["scale_observations"] is True

@@ -322,7 +322,9 @@ def test_compaction_changes_no_return_and_no_step_count(
 def test_uncompiled_bookkeeping_gives_the_same_rollout(monkeypatch: pytest.MonkeyPatch) -> None:
     """The compiled bookkeeping is the Python function it compiles: run as Python, the
     same returns and step counts, a failing row included."""
-    from torchagent.evaluation import rollout as rollout_module
+    import importlib
+
+    rollout_module = importlib.import_module("torchagent.evaluation.rollout")
 
     genomes = population(3, 2, 2)
 

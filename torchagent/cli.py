@@ -236,8 +236,6 @@ def _evolve(
 ) -> None:
     """Run to ``generations`` with the run directory's reporters, stopping early after
     generation ``stop_after`` or on SIGINT (then :class:`RunStopped`)."""
-    if stop_after is not None and stop_after < 1:
-        raise CLIError(f"--stop-after must be >= 1, got {stop_after}")
     target = generations
     progress = Progress(target, agent.state.generation, not quiet)
     start = time.perf_counter()
@@ -280,7 +278,13 @@ class RunStopped(Exception):
         self.interrupted = interrupted
 
 
+def _check_stop_after(stop_after: int | None) -> None:
+    if stop_after is not None and stop_after < 1:
+        raise CLIError(f"--stop-after must be >= 1, got {stop_after}")
+
+
 def cmd_run(args: argparse.Namespace) -> None:
+    _check_stop_after(args.stop_after)
     spec = _load_spec(args.problem)
     file_config: dict[str, Any] = {}
     file_settings: dict[str, Any] = {}
@@ -358,6 +362,7 @@ def _read_run(root: Path) -> RunSettings:
 
 
 def cmd_resume(args: argparse.Namespace) -> None:
+    _check_stop_after(args.stop_after)
     root: Path = args.run_dir
     run = _read_run(root)
     try:
