@@ -66,10 +66,17 @@ class MutationRates:
     """Probability that a node's activation is redrawn; per non-input node."""
     memory: float
     """Probability that a node's memory type is redrawn; per non-input node."""
+    per_genome: bool = False
+    """True: the four structural rates (``add_edge``, ``add_node``, ``remove_edge``,
+    ``remove_node``) are expected counts per genome instead, spread evenly over the
+    elements they act on (:func:`mutate` hits each with ``rate / count``, at most 1), so
+    that the expected additions and removals do not grow with the network
+    (config.structural_rates = 'per_genome')."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            _check_rate(getattr(self, f.name), f"MutationRates.{f.name}")
+            if f.name != "per_genome":
+                _check_rate(getattr(self, f.name), f"MutationRates.{f.name}")
 
 
 # --------------------------------------------------------------------------- helpers
@@ -519,6 +526,16 @@ def _redraw_nodes(
     return Genome(genome.n_inputs, genome.n_outputs, nodes, genome.edges)
 
 
+def _as_given(rate: float, count: int) -> float:
+    return rate
+
+
+def _per_element(rate: float, count: int) -> float:
+    """The per-element probability that gives ``rate`` hits in expectation over ``count``
+    elements (none without elements)."""
+    return min(1.0, rate / count) if count > 0 else 0.0
+
+
 def mutate(
     genome: Genome,
     rates: MutationRates,
@@ -535,6 +552,9 @@ def mutate(
     2. :func:`remove_edges`, 3. :func:`remove_nodes` (simplify the inherited structure, so
        that nothing added in this call is undone in it);
     4. :func:`add_edges`, 5. :func:`add_nodes`;
+
+    (with ``rates.per_genome`` each of steps 2-5 hits each element with the rate divided
+    by the genome's count of them at that step: sources, edges or hidden nodes);
     6. :func:`mutate_activations`, 7. :func:`mutate_memory` (over every non-input node,
        new ones included; a redraw of a freshly drawn property leaves its distribution as
        it was).
@@ -558,12 +578,14 @@ def mutate(
             (rates are checked when :class:`MutationRates` is made).
     """
     _check_registry(genome, registry)
+    spread = _per_element if rates.per_genome else _as_given
     g = mutate_weights(genome, rates.weight, sigma, rng)
     if removal:
-        g = remove_edges(g, rates.remove_edge, rng)
-        g = remove_nodes(g, rates.remove_node, registry, rng)
-    g = add_edges(g, rates.add_edge, registry, rng)
-    g = add_nodes(g, rates.add_node, registry, rng, memory=memory)
+        g = remove_edges(g, spread(rates.remove_edge, len(g.edges)), rng)
+        g = remove_nodes(g, spread(rates.remove_node, g.num_hidden), registry, rng)
+    n_sources = g.n_inputs + 1 + g.num_hidden
+    g = add_edges(g, spread(rates.add_edge, n_sources), registry, rng)
+    g = add_nodes(g, spread(rates.add_node, len(g.edges)), registry, rng, memory=memory)
     g = mutate_activations(g, rates.activation, rng)
     if memory:
         g = mutate_memory(g, rates.memory, rng)

@@ -34,7 +34,10 @@ class EvolutionState:
         rates: the controlled mutation rates (Eq. 11), keyed by config.CONTROLLED_RATES.
         tournament_ratio: N_W / N_T as the controller of Eq. 9 sets it; n_t, n_w: the
             integer pair realising it.
-        d0: the initial diversity D_0 (Eq. 7); diversity: the last D_t.
+        d0: the initial diversity D_0 (Eq. 7; 0 until a generation's diversity passed
+            config.diversity_floor); size0: the population's mean size (Eq. 5 units) then,
+            the reference of the size-invariant D_t; diversity: the last raw D_t (Eq. 6);
+            diversity_controlled: the last D_t as Eq. 9 saw it (0 before D_0 is set).
         best_history, mean_history: f_be and f_av of every generation (Eq. 10).
         champion: the best genome found so far.
         registry: the run's innovation numbers.
@@ -66,6 +69,8 @@ class EvolutionState:
     n_t: int = 0
     n_w: int = 0
     d0: float = 0.0
+    size0: float = 0.0
+    diversity_controlled: float = 0.0
     diversity: float = 0.0
     best_history: list[float] = field(default_factory=list)
     mean_history: list[float] = field(default_factory=list)
@@ -85,7 +90,8 @@ class EvolutionState:
         return np.array([fitness_of(g) for g in self.genomes], dtype=np.float64)
 
     def mutation_rates(self) -> MutationRates:
-        """The per-element rates the operators use, removals at removal_factor x additions."""
+        """The rates the operators use (per element, or per genome: config.structural_rates),
+        removals at removal_factor x additions."""
         r, c = self.rates, self.config
         removal = c.removal_factor if c.pruning else 0.0
         return MutationRates(
@@ -96,6 +102,7 @@ class EvolutionState:
             remove_node=removal * r["add_node"],
             activation=r["activation"],
             memory=r["memory"] if c.memory else 0.0,
+            per_genome=c.structural_rates == "per_genome",
         )
 
 
