@@ -19,10 +19,13 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from torchagent import speciation
+from torchagent.config import DEFAULTS
 
 
 def diversity(
-    vectors: np.ndarray | Sequence[Sequence[int]], alpha_p: float = 0.5, alpha_e: float = 0.5
+    vectors: np.ndarray | Sequence[Sequence[int]],
+    alpha_p: float = DEFAULTS.alpha_p,
+    alpha_e: float = DEFAULTS.alpha_e,
 ) -> float:
     """D_t of Eq. 6: the total length of a minimum spanning tree of the complete graph whose
     edge lengths are the Eq. 5 distances between the genomes' count vectors.
@@ -37,7 +40,34 @@ def diversity(
     return speciation.spanning_tree(vectors, alpha_p, alpha_e).length
 
 
-def desired_diversity(d0: float, t: int, t_max: int, beta_d: float = 1.0) -> float:
+def mean_size(
+    vectors: np.ndarray | Sequence[Sequence[int]],
+    alpha_p: float = DEFAULTS.alpha_p,
+    alpha_e: float = DEFAULTS.alpha_e,
+) -> float:
+    """The population's mean size in Eq. 5's units: the mean over genomes of alpha_P x
+    (node counts) + alpha_E x (edge counts), the distance of a genome from the empty one."""
+    v = np.asarray(vectors, dtype=np.float64)
+    if v.size == 0:
+        return 0.0
+    return float(np.mean(v @ speciation.distance_weights(alpha_p, alpha_e)))
+
+
+def size_invariant_diversity(d_raw: float, size: float, size0: float) -> float:
+    """D_t in units of the population's size when D_0 was taken: ``d_raw x size0 / size``.
+
+    Eq. 5 sums node and edge counts, so two genomes twice as large differ twice as much for
+    the same relative difference, and the raw MST of Eq. 6 grows with the networks. Scaled
+    by the mean size against the reference (D_0's generation), D_t measures how different
+    the genomes are, which is what the controller of Eq. 9 is meant to hold. With no
+    reference yet (``size0 <= 0``) or an empty population, the raw value is returned.
+    """
+    if size0 <= 0 or size <= 0:
+        return d_raw
+    return d_raw * size0 / size
+
+
+def desired_diversity(d0: float, t: int, t_max: int, beta_d: float = DEFAULTS.beta_d) -> float:
     """D_d,t of Eq. 7: ``D_0 (beta_D t_max - t) / (beta_D t_max)``.
 
     A run continued past ``beta_D t_max`` generations would get a negative target; it is
@@ -57,12 +87,29 @@ def desired_diversity(d0: float, t: int, t_max: int, beta_d: float = 1.0) -> flo
     return max(0.0, d0 * (beta_d * t_max - t) / (beta_d * t_max))
 
 
+def stepwise_desired_diversity(
+    d_prev: float, t: int, t_max: int, beta_d: float = DEFAULTS.beta_d
+) -> float:
+    """Eq. 7's one-generation step from the measured ``D_{t-1}``:
+    ``D_{t-1} (beta_D t_max - t) / (beta_D t_max - t + 1)``, the fraction by which the linear
+    schedule lets diversity fall from generation t - 1 to t (config.diversity_target =
+    'stepwise'); 0 once the schedule has ended.
+
+    Raises:
+        ValueError: ``t < 1``, ``t_max < 1`` or ``beta_d <= 0``.
+    """
+    if t_max < 1 or not beta_d > 0 or t < 1:
+        raise ValueError(f"need t >= 1, t_max >= 1, beta_D > 0; got {t}, {t_max}, {beta_d}")
+    left = beta_d * t_max - t
+    return max(0.0, d_prev * left / (left + 1.0))
+
+
 def update_tournament_ratio(
     ratio: float,
     d_t: float,
     d_desired: float,
     k_d: float,
-    bounds: tuple[float, float] = (0.1, 0.6),
+    bounds: tuple[float, float] = (DEFAULTS.tournament_ratio_min, DEFAULTS.tournament_ratio_max),
     normalise_by: float | None = None,
 ) -> float:
     """Eq. 9: ``(N_W/N_T)_t = (N_W/N_T)_{t-1} exp(-K_D (D_t - D_d,t))``, then clamped.
@@ -96,7 +143,9 @@ def update_tournament_ratio(
 
 
 def tournament_pair(
-    ratio: float, current: tuple[int, int] | None = None, max_entrants: int = 10
+    ratio: float,
+    current: tuple[int, int] | None = None,
+    max_entrants: int = DEFAULTS.max_tournament_entrants,
 ) -> tuple[int, int]:
     """The integer pair (N_T, N_W), ``1 <= N_W < N_T <= max_entrants``, whose N_W / N_T is
     closest to ``ratio``.
@@ -127,7 +176,7 @@ def tournament_pair(
     return best[2], best[3]
 
 
-def improvement_metric(history: Sequence[float], alpha_i: float = 1.1) -> float:
+def improvement_metric(history: Sequence[float], alpha_i: float = DEFAULTS.alpha_i) -> float:
     """I_t of Eq. 10: ``sum_{i=0}^{t-1} (alpha_I (f_t - f_i))^(i/t)`` over a fitness history
     ``f_0 .. f_t`` (best or average fitness per generation).
 
@@ -163,13 +212,16 @@ def update_mutation_rates(
     k_i: float,
     bounds: Mapping[str, tuple[float, float]],
     clip: float = 0.0,
+    increase_cap: float = 0.0,
 ) -> dict[str, float]:
     """Eq. 11 on every rate: ``mu_t = mu_{t-1} exp(-K_I (I_be - I_av) / I_be)``, clamped.
 
     When the best fitness improves faster than the average (I_be > I_av) the rates fall
     (exploit); when the average catches up or leads they rise (explore). With I_be = 0
     (no improvement of the best, or no history yet) the ratio is undefined and the rates
-    stay as they are.
+    stay as they are. The average's improvement leads by far when the best stalls (I_be
+    near 0), so the literal ratio is unbounded upwards: ``increase_cap`` bounds it as the
+    authors' release does (``change_I = min(change_I, 0.1)``).
 
     Args:
         rates: the current rates by name.
@@ -177,8 +229,10 @@ def update_mutation_rates(
         k_i: the gain K_I (0 turns the controller off).
         bounds: the clamp interval of every rate, by name.
         clip: when > 0, the relative difference ``(I_be - I_av) / I_be`` is clipped to
-            ``[-clip, clip]`` (config.improvement_clip): a stalled best (I_be near 0)
-            would otherwise send every rate to its upper bound in one step.
+            ``[-clip, clip]`` (config.improvement_clip).
+        increase_cap: when > 0, a raise is bounded: ``(I_av - I_be) / I_be`` is taken at
+            most ``increase_cap`` (config.rate_increase_cap), so a rate rises by at most
+            ``exp(K_I x increase_cap)`` per generation; decreases are left as they are.
 
     Returns:
         The new rates, same keys.
@@ -191,6 +245,8 @@ def update_mutation_rates(
         rel = (i_be - i_av) / i_be
         if clip > 0:
             rel = min(max(rel, -clip), clip)
+        if increase_cap > 0:
+            rel = max(rel, -increase_cap)
         factor = math.exp(min(-k_i * rel, 700.0))
     out = {}
     for name, mu in rates.items():

@@ -16,22 +16,25 @@ from typing import Any
 import numpy as np
 import torch
 
-from torchagent.config import AgentConfig
+from torchagent.config import LEGACY, AgentConfig
 from torchagent.genome import Genome, atomic_write
 from torchagent.innovation import InnovationRegistry
 from torchagent.state import EvolutionState
 
 FORMAT = "torchagent.checkpoint/2"
 _FORMAT_1 = "torchagent.checkpoint/1"
-"""Before the seed genome, the problem's settings, the new-evaluated count and the timings
-were run state; a
-checkpoint of this format loads with those empty (exact for runs without a seed genome
-saved at a generation's end, as the CLI saves them)."""
+"""torchagent 0.1's format. The seed genome, the problem's settings, the new-evaluated count,
+the timings and D_0's size reference were not run state yet, and its config predates the
+fields of :data:`torchagent.config.LEGACY`: such a checkpoint loads with those empty and the
+config's missing fields at their legacy values (exact for runs without a seed genome saved
+at a generation's end, as the CLI saves them)."""
 _ADDED_IN_2: dict[str, Any] = {
     "seed_genome": None,
     "problem_settings": {},
     "new_evaluated": 0,
     "timings": {},
+    "size0": 0.0,
+    "diversity_controlled": 0.0,
 }
 
 _PLAIN_FIELDS = (
@@ -48,6 +51,8 @@ _PLAIN_FIELDS = (
     "n_t",
     "n_w",
     "d0",
+    "size0",
+    "diversity_controlled",
     "diversity",
     "best_history",
     "mean_history",
@@ -85,6 +90,8 @@ def state_from_data(data: Any) -> EvolutionState:
     fmt = data.get("format")
     if fmt == _FORMAT_1:
         data = {**_ADDED_IN_2, **data}
+        if isinstance(data.get("config"), dict):
+            data["config"] = {**LEGACY, **data["config"]}
     elif fmt != FORMAT:
         raise ValueError(f"unsupported checkpoint format {fmt!r}; expected {FORMAT!r}")
     try:

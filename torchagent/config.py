@@ -17,11 +17,20 @@ from dataclasses import dataclass, fields
 from typing import Any, Literal, get_args, get_type_hints
 
 Topology = Literal["agent", "minimal"]
+StructuralRates = Literal["per_genome", "per_element"]
+DiversityTarget = Literal["stepwise", "anchored"]
 ControlledRate = Literal["weight", "add_edge", "add_node", "activation", "memory"]
 CONTROLLED_RATES: tuple[str, ...] = get_args(ControlledRate)
 """The mutation rates driven by the controller of Eq. 11 (removal rates follow additions)."""
 
-EVALUATION_SETTINGS = ("scenarios", "progressive", "progress_threshold", "scale_observations")
+EVALUATION_SETTINGS = (
+    "scenarios",
+    "progressive",
+    "progress_threshold",
+    "progress_threshold_negative",
+    "progress_reference",
+    "scale_observations",
+)
 """Settings of the problem that scores genomes, not of the algorithm (they were AgentConfig
 fields before torchagent 0.2; naming one here gets an error that says where it went)."""
 
@@ -71,20 +80,35 @@ class AgentConfig:
     """Upper clamp of weight_rate under the controller of Eq. 11."""
     weight_sigma: float = 0.2
     """sigma_w, standard deviation of the weight mutation (Eq. 4); >= 0."""
+    structural_rates: StructuralRates = "per_element"
+    """How the four structural rates count (II.F). ``'per_genome'``: ``add_edge_rate`` and
+    ``add_node_rate`` are the expected additions per mutated genome, spread over its
+    elements (each source node, each edge, is hit with ``rate / count``), and the expected
+    removals are ``removal_factor`` times the additions, at any network size: the paper's
+    "slightly greater probability of complexification". ``'per_element'``: the paper's
+    literal "for a given node/edge" (edges added per source node, removed per edge; nodes
+    added per edge, removed per hidden node, each at its rate), whose additions outnumber
+    removals by E / (0.8 H) for nodes and grow with the network, so networks bloat."""
     add_edge_rate: float = 0.007
-    """Probability per source node (input, bias, hidden) of a new outgoing edge; in [0, 1]."""
+    """'per_element': the probability per source node (input, bias, hidden) of a new
+    outgoing edge (the authors' release); 'per_genome': new edges per mutated genome, in
+    expectation (:meth:`AgentConfig.long_run`: 0.1, what 0.007 per source node gives an
+    Acrobot genome at the start, about 14 sources); in [0, 1]."""
     add_edge_rate_min: float = 0.005
     """Lower clamp of add_edge_rate."""
     add_edge_rate_max: float = 0.1
     """Upper clamp of add_edge_rate."""
     add_node_rate: float = 0.003
-    """Probability per edge of splitting it with a new hidden node; in [0, 1]."""
+    """'per_element': the probability per edge of splitting it with a new hidden node (the
+    authors' release); 'per_genome': new hidden nodes per mutated genome, in expectation
+    (:meth:`AgentConfig.long_run`: 0.08, what 0.003 per edge gives an Acrobot genome at the
+    start, about 28 edges); in [0, 1]."""
     add_node_rate_min: float = 0.002
     """Lower clamp of add_node_rate."""
     add_node_rate_max: float = 0.05
     """Upper clamp of add_node_rate."""
     removal_factor: float = 0.8
-    """Removal rates as a fraction of the matching addition rates (II.F: 80%); in [0, 1]."""
+    """Removals as a fraction of the matching additions (II.F: 80%); in [0, 1]."""
     activation_rate: float = 0.01
     """Probability per non-input node of redrawing its activation (uniform over Eq. 1)."""
     activation_rate_min: float = 0.01
@@ -133,19 +157,46 @@ class AgentConfig:
     k_d: float = 0.1
     """K_D, gain of the diversity controller (Eq. 9); >= 0, 0 switches it off."""
     beta_d: float = 1.0
-    """beta_D, slowness of the desired-diversity decay (Eq. 7); >= 1."""
+    """beta_D, slowness of the desired-diversity decay (Eq. 7); >= 1. At 1 the desired
+    diversity reaches 0 at the last generation; at 2 it ends at D_0 / 2, "a lower bound to
+    the diversity retained" (III.A)."""
     normalise_diversity: bool = True
     """Divide D_t - D_d,t by D_0 in Eq. 9 (default). The literal form (False) moves the
     ratio by exp(-K_D x hundreds) at N = 200 and pins it to a bound in one generation."""
+    diversity_target: DiversityTarget = "anchored"
+    """What D_t is held to in Eq. 9. ``'anchored'``: Eq. 7 as written, D_d,t = D_0 (beta_D
+    t_max - t) / (beta_D t_max), the difference normalised by D_0. The initial population
+    is random and unselected, and selection takes its diversity down by a factor 3 to 5 in
+    the first generations to a level mutation and selection then hold (measured on Acrobot:
+    0.2 D_0), so the anchored target stays out of reach and the ratio sits at its upper
+    bound for most of a run. ``'stepwise'``: the same schedule applied as the rate at which
+    diversity may fall, D_d,t = D_{t-1} (beta_D t_max - t) / (beta_D t_max - t + 1) (Eq. 7's
+    one-generation step from the measured D_{t-1}), the difference normalised by D_{t-1}:
+    faster loss raises the ratio, a steady or rising diversity lowers it."""
+    size_invariant_diversity: bool = False
+    """Measure D_t for the controller of Eq. 9 in units of the population's size at D_0:
+    the MST length times s_0 / s_t, with s the mean weighted size of the count vectors
+    (alpha_P x nodes + alpha_E x edges). Eq. 5 sums counts, so the raw MST grows with the
+    networks; this keeps D_t a measure of how different they are. False: the raw Eq. 6."""
+    diversity_floor: float = 0.0
+    """D_0 of Eq. 7 is the diversity of the first generation whose D_t exceeds this floor
+    (Eq. 5 units: one node or edge of difference is 0.5); until then Eq. 9 is not applied.
+    A seed genome's copies, or the minimal topology, start with D_t = 0 or nearly; >= 0."""
     k_i: float = 0.1
     """K_I, gain of the mutation-rate controller (Eq. 11); >= 0, 0 switches it off."""
     alpha_i: float = 1.1
     """alpha_I, scale of fitness differences in the improvement metric (Eq. 10); > 0."""
+    rate_increase_cap: float = 0.0
+    """Cap on the relative difference (I_av - I_be) / I_be when it raises the rates in
+    Eq. 11, as the authors' release caps it (``change_I = min(change_I, 0.1)``): a rate
+    rises by at most exp(K_I x cap), about 1 % per generation. Decreases are not capped
+    (I_be > I_av >= 0 keeps them within exp(-K_I)). I_be is near 0 whenever the best
+    fitness stalls, and uncapped the rates then wind up to their bounds; >= 0, 0 is the
+    literal (uncapped) form."""
     improvement_clip: float = 1.0
-    """Bound on |(I_be - I_av) / I_be| in Eq. 11, so one generation changes a rate by at
-    most exp(K_I x clip); >= 0, 0 uses the literal form. I_be is near 0 whenever the best
-    fitness stalls, and the literal ratio then pins every rate to its upper bound in one
-    generation (I_be > I_av already keeps it in (0, 1])."""
+    """A symmetric bound on |(I_be - I_av) / I_be| in Eq. 11, so one generation changes a
+    rate by at most exp(K_I x clip) (a guard against the same wind-up, weaker than
+    ``rate_increase_cap``: about 10.5 % up a generation); >= 0, 0 is off."""
 
     # ----------------------------------------------------------------- checking
     def __post_init__(self) -> None:
@@ -193,6 +244,8 @@ class AgentConfig:
         _at_least(self, "beta_d", 1.0)
         _at_least(self, "k_i", 0.0)
         _at_least(self, "improvement_clip", 0.0)
+        _at_least(self, "rate_increase_cap", 0.0)
+        _at_least(self, "diversity_floor", 0.0)
         if not self.alpha_i > 0.0:
             raise ValueError(f"alpha_i must be > 0, got {self.alpha_i}")
 
@@ -212,6 +265,35 @@ class AgentConfig:
     def initial_rates(self) -> dict[str, float]:
         """mu_0 of every controlled mutation rate."""
         return {n: getattr(self, f"{n}_rate") for n in CONTROLLED_RATES}
+
+    @classmethod
+    def long_run(cls, **changes: Any) -> AgentConfig:
+        """The settings that keep the controllers in their working range over long runs
+        (issue #11): per-genome structural rates with matched removals, Eq. 11's raise
+        capped at 0.1 as the authors' release caps it, a size-invariant D_t held to Eq. 7
+        as a rate (``diversity_target = 'stepwise'``), beta_D = 2, a D_0 floor. Not yet the
+        default: measured on Acrobot (5 seeds) they hold the ratio off its bounds and the
+        networks to their size with the same scores, but the benchmarks on the other tasks
+        are not in (benchmarks/controllers.py, benchmarks/ablations.py).
+
+        Raises:
+            ValueError: an unknown field or an invalid value.
+        """
+        return cls.from_dict({**LONG_RUN, **changes})
+
+    @classmethod
+    def paper(cls, **changes: Any) -> AgentConfig:
+        """The paper's settings wherever the paper is explicit, the authors' release where
+        it is silent: per-element structural rates with removals at 80 % of additions
+        (II.F), the literal Eq. 6 and Eq. 9 (raw MST length and difference), the literal
+        Eq. 11 (no cap), beta_D = 1, K_D = K_I = 0.1, alpha_P = alpha_E = 0.5 and the
+        release's rates and clamps. Population and generations are the task's (Table I);
+        ``changes`` overrides any field.
+
+        Raises:
+            ValueError: an unknown field or an invalid value.
+        """
+        return cls.from_dict({**PAPER, **changes})
 
     def replace(self, **changes: Any) -> AgentConfig:
         """A copy with some fields changed (validated again).
@@ -277,3 +359,49 @@ def _in_range(cfg: AgentConfig, name: str, low: float, high: float) -> None:
 DEFAULTS = AgentConfig()
 """The defaults, the one source of every default value: functions of the algorithm that
 take a hyperparameter default to ``DEFAULTS.<field>``, never to a literal of their own."""
+
+PAPER: dict[str, Any] = {
+    "structural_rates": "per_element",
+    "diversity_target": "anchored",
+    "add_edge_rate": 0.007,
+    "add_edge_rate_min": 0.005,
+    "add_edge_rate_max": 0.1,
+    "add_node_rate": 0.003,
+    "add_node_rate_min": 0.002,
+    "add_node_rate_max": 0.05,
+    "beta_d": 1.0,
+    "normalise_diversity": False,
+    "size_invariant_diversity": False,
+    "diversity_floor": 0.0,
+    "rate_increase_cap": 0.0,
+    "improvement_clip": 0.0,
+}
+"""The fields of :meth:`AgentConfig.paper` that differ from the defaults."""
+
+LONG_RUN: dict[str, Any] = {
+    "structural_rates": "per_genome",
+    "add_edge_rate": 0.1,
+    "add_edge_rate_min": 0.07,
+    "add_edge_rate_max": 0.5,
+    "add_node_rate": 0.08,
+    "add_node_rate_min": 0.05,
+    "add_node_rate_max": 0.2,
+    "beta_d": 2.0,
+    "diversity_target": "stepwise",
+    "size_invariant_diversity": True,
+    "diversity_floor": 1.0,
+    "rate_increase_cap": 0.1,
+    "improvement_clip": 0.0,
+}
+"""The fields of :meth:`AgentConfig.long_run` that differ from the defaults."""
+
+LEGACY: dict[str, Any] = {
+    "structural_rates": "per_element",
+    "diversity_target": "anchored",
+    "size_invariant_diversity": False,
+    "diversity_floor": 0.0,
+    "rate_increase_cap": 0.0,
+}
+"""What a config written before these fields existed (torchagent 0.1: checkpoints of
+formats 1 and 2, run directories of that time) meant by their absence; such a config is
+read with these values under the fields it lacks, so the run resumes as it ran."""

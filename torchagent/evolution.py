@@ -288,8 +288,7 @@ def _initialise(st: EvolutionState) -> None:
 
 
 def _after_init(st: EvolutionState) -> None:
-    _speciate(st)
-    st.d0 = st.diversity
+    _controlled_diversity(st, _speciate(st))
     fit = st.fitness
     st.best_history.append(float(fit.max()))
     st.mean_history.append(_finite_mean(fit))
@@ -411,15 +410,26 @@ def _after_stage2(st: EvolutionState) -> Stats:
     st.generation += 1
     # The next generation's niches, and D_t of the population this generation made.
     vectors = _speciate(st)
-    d_desired = adaptation.desired_diversity(st.d0, st.generation, c.generations, c.beta_d)
-    st.tournament_ratio = adaptation.update_tournament_ratio(
-        st.tournament_ratio,
-        st.diversity,
-        d_desired,
-        c.k_d,
-        bounds=(c.tournament_ratio_min, c.tournament_ratio_max),
-        normalise_by=st.d0 if c.normalise_diversity else None,
-    )
+    d_prev = st.diversity_controlled
+    d_t = _controlled_diversity(st, vectors)
+    d_desired = math.nan  # until D_0 is set (the D_0 guard), Eq. 9 waits
+    if st.d0 > 0:
+        if c.diversity_target == "anchored":
+            t, reference = st.generation, st.d0
+            d_desired = adaptation.desired_diversity(st.d0, t, c.generations, c.beta_d)
+        else:
+            reference = d_prev if d_prev > 0 else st.d0
+            d_desired = adaptation.stepwise_desired_diversity(
+                reference, st.generation, c.generations, c.beta_d
+            )
+        st.tournament_ratio = adaptation.update_tournament_ratio(
+            st.tournament_ratio,
+            d_t,
+            d_desired,
+            c.k_d,
+            bounds=(c.tournament_ratio_min, c.tournament_ratio_max),
+            normalise_by=reference if c.normalise_diversity else None,
+        )
     st.n_t, st.n_w = adaptation.tournament_pair(
         st.tournament_ratio,
         current=(st.n_t, st.n_w),
@@ -430,18 +440,41 @@ def _after_stage2(st: EvolutionState) -> Stats:
     i_be = adaptation.improvement_metric(st.best_history, c.alpha_i)
     i_av = adaptation.improvement_metric(st.mean_history, c.alpha_i)
     st.rates = adaptation.update_mutation_rates(
-        st.rates, i_be, i_av, c.k_i, c.rate_bounds(), clip=c.improvement_clip
+        st.rates,
+        i_be,
+        i_av,
+        c.k_i,
+        c.rate_bounds(),
+        clip=c.improvement_clip,
+        increase_cap=c.rate_increase_cap,
     )
     _update_champion(st)
     st.phase = "stage1"
     t1 = time.perf_counter()
     st.timings["speciation_and_controllers"] = t1 - t0
-    stats = _stats(st, fit, vectors, d_desired, i_be, i_av)
+    stats = _stats(st, fit, vectors, d_t, d_desired, i_be, i_av)
     st.timings["statistics"] = time.perf_counter() - t1
     return stats
 
 
 # ------------------------------------------------------------------ helpers
+def _controlled_diversity(st: EvolutionState, vectors: np.ndarray) -> float:
+    """D_t as Eq. 9 sees it (the raw MST length of Eq. 6, or size-invariant: see
+    config.size_invariant_diversity), after the D_0 guard: D_0 and its size reference are
+    taken at the first generation whose raw D_t exceeds config.diversity_floor (a seed
+    genome's copies or the minimal topology start at D_t = 0 or nearly, which would make
+    D_0 = 0 and Eq. 7's target 0 for the whole run)."""
+    c = st.config
+    size = adaptation.mean_size(vectors, c.alpha_p, c.alpha_e)
+    if st.d0 <= 0 and st.diversity > c.diversity_floor:
+        st.d0, st.size0 = st.diversity, size
+    d_t = st.diversity
+    if c.size_invariant_diversity:
+        d_t = adaptation.size_invariant_diversity(st.diversity, size, st.size0)
+    st.diversity_controlled = d_t if st.d0 > 0 else 0.0
+    return d_t
+
+
 def _update_champion(st: EvolutionState) -> None:
     fit = st.fitness
     best = int(np.argmax(fit))
@@ -453,6 +486,7 @@ def _stats(
     st: EvolutionState,
     fit: np.ndarray,
     vectors: np.ndarray,
+    d_t: float,
     d_desired: float,
     i_be: float,
     i_av: float,
@@ -468,6 +502,7 @@ def _stats(
         "fitness/median": float(np.median(finite)) if finite.size else -math.inf,
         "fitness/best_so_far": fitness_of(st.champion) if st.champion else -math.inf,
         "diversity/mst": st.diversity,
+        "diversity/controlled": d_t,
         "diversity/desired": d_desired,
         "selection/n_t": st.n_t,
         "selection/n_w": st.n_w,
