@@ -19,9 +19,18 @@ EPISODIC_SETTINGS: dict[str, Any] = {
     "scenarios": 5,
     "progressive": True,
     "progress_threshold": 0.8,
+    "progress_threshold_negative": 1.25,
+    "progress_reference": "running_best",
     "scale_observations": True,
 }
-"""The evaluation settings of every Gymnasium problem, with their defaults (the paper's)."""
+"""The evaluation settings of every Gymnasium problem, with their defaults."""
+PAPER_SETTINGS: dict[str, Any] = {
+    **EPISODIC_SETTINGS,
+    "progressive": True,
+    "progress_threshold_negative": 1.2,
+    "progress_reference": "previous_best",
+}
+"""The paper's: Eq. 13 as it writes it, on 5 scenarios."""
 RUN_OPTIONS = ("device",)
 
 
@@ -53,7 +62,16 @@ def env_spec(
         return make_problem(env_id, env_kwargs=env_kwargs, **kwargs)
 
     values = {**EPISODIC_SETTINGS, **(settings or {})}
-    return ProblemSpec(name, description, make, config or {}, values, RUN_OPTIONS, env_id)
+    return ProblemSpec(
+        name,
+        description,
+        make,
+        config or {},
+        values,
+        RUN_OPTIONS,
+        env_id,
+        paper_settings=PAPER_SETTINGS,
+    )
 
 
 # Where a paper benchmark's default differs from the paper's own settings, and why.

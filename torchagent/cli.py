@@ -35,7 +35,7 @@ from typing import Any, get_args, get_type_hints
 
 from torchagent import registry
 from torchagent.checkpoint import load_checkpoint
-from torchagent.config import EVALUATION_SETTINGS, AgentConfig
+from torchagent.config import EVALUATION_SETTINGS, LEGACY, AgentConfig
 from torchagent.evolution import Agent, Stats
 from torchagent.genome import Genome, atomic_write, atomic_write_text
 from torchagent.problem import Problem
@@ -291,6 +291,10 @@ def cmd_run(args: argparse.Namespace) -> None:
     if args.config is not None:
         file_config, file_settings = read_config_file(args.config)
     overrides, set_settings = split_overrides(args.set or [], spec)
+    try:
+        preset_config, preset_settings = spec.preset(args.preset)
+    except ValueError as err:
+        raise CLIError(str(err)) from None
     if args.pop_size is not None:
         overrides["population_size"] = args.pop_size
     if args.generations is not None:
@@ -299,9 +303,9 @@ def cmd_run(args: argparse.Namespace) -> None:
         set_settings["scenarios"] = args.scenarios
     if args.full_evaluation:
         set_settings["progressive"] = False
-    config = resolve_config(spec.config, file_config, overrides)
+    config = resolve_config(preset_config, file_config, overrides)
     try:
-        settings = spec.check_settings({**file_settings, **set_settings})
+        settings = spec.check_settings({**preset_settings, **file_settings, **set_settings})
     except ValueError as err:
         raise CLIError(str(err)) from None
     root = args.run_dir or Path("runs") / f"{spec.name}-seed{args.seed}"
@@ -310,7 +314,7 @@ def cmd_run(args: argparse.Namespace) -> None:
             f"run directory {root} already exists and is not empty; continue it with "
             f"'torchagent resume {root}' or choose another --run-dir"
         )
-    run_settings = {"problem": spec.name, "seed": args.seed}
+    run_settings = {"problem": spec.name, "seed": args.seed, "preset": args.preset}
     problem = _make_problem(spec, settings, args.device)
     if hasattr(problem, "progress") and "Box2D" in _env_entry_point(spec):
         problem.progress = not args.quiet  # long evaluations: a bar over the rounds
@@ -354,6 +358,8 @@ def _read_run(root: Path) -> RunSettings:
     if "problem" not in data:  # written before the problem owned its settings
         moved = {k: table.pop(k) for k in EVALUATION_SETTINGS if k in table}
         settings = {k: v for k, v in moved.items() if k in spec.settings}
+    if "structural_rates" not in table:  # written before these fields: their legacy values
+        table = {**LEGACY, **table}
     try:
         settings = spec.check_settings(settings)
     except ValueError as err:
@@ -534,6 +540,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--pop-size", type=int, help="population size N")
     run.add_argument("--seed", type=int, default=0, help="the run's only seed (default 0)")
     run.add_argument("--config", type=Path, help="a TOML file with a [config] table")
+    run.add_argument(
+        "--preset",
+        choices=registry.PRESETS,
+        default="default",
+        help="'default'; 'long_run': controllers held in range (AgentConfig.long_run()); "
+        "'paper': the paper's settings wherever it is explicit (AgentConfig.paper(), Eq. 13 "
+        "as written on 5 scenarios)",
+    )
     run.add_argument(
         "--set", action="append", metavar="KEY=VALUE", help="override any AgentConfig field"
     )

@@ -20,8 +20,10 @@ from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from typing import Any
 
+from torchagent.config import LONG_RUN, PAPER
 from torchagent.problem import Problem
 
+PRESETS = ("default", "long_run", "paper")
 GROUP = "torchagent.problems"
 FINDERS = "torchagent.problem_finders"
 
@@ -42,6 +44,9 @@ class ProblemSpec:
         run_options: keyword arguments of ``make`` that are run settings, not part of the
             result (for example ``device``): given only when the user sets them.
         env_id: the Gymnasium env behind it, if any.
+        paper_config, paper_settings: the task's part of the ``paper`` preset (the
+            paper's population and generations; its evaluation settings) where they differ
+            from ``config`` and ``settings``; None: the same.
     """
 
     name: str
@@ -51,6 +56,27 @@ class ProblemSpec:
     settings: Mapping[str, Any] = field(default_factory=dict)
     run_options: tuple[str, ...] = ()
     env_id: str | None = None
+    paper_config: Mapping[str, Any] | None = None
+    paper_settings: Mapping[str, Any] | None = None
+
+    def preset(self, name: str) -> tuple[dict[str, Any], dict[str, Any]]:
+        """The AgentConfig fields and the evaluation settings of preset ``name``:
+        ``"default"`` (this spec's ``config`` and ``settings``), ``"long_run"``
+        (:meth:`torchagent.config.AgentConfig.long_run` under them) or ``"paper"``
+        (:data:`torchagent.config.PAPER` with the task's paper settings).
+
+        Raises:
+            ValueError: an unknown preset.
+        """
+        if name == "default":
+            return dict(self.config), dict(self.settings)
+        if name == "long_run":
+            return {**LONG_RUN, **self.config}, dict(self.settings)
+        if name == "paper":
+            config = self.config if self.paper_config is None else self.paper_config
+            settings = self.settings if self.paper_settings is None else self.paper_settings
+            return {**PAPER, **config}, dict(settings)
+        raise ValueError(f"unknown preset {name!r}; presets: {', '.join(PRESETS)}")
 
     def check_settings(self, settings: Mapping[str, Any]) -> dict[str, Any]:
         """This problem's defaults updated with ``settings``.

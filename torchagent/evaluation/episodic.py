@@ -23,7 +23,8 @@ class EpisodicProblem:
     the progressive multi-scenario fitness of Eq. 13.
 
     The problem owns its evaluation settings (``scenarios``, ``progressive``,
-    ``progress_threshold``, ``scale_observations``): they are how a genome is scored, not
+    ``progress_threshold``, ``progress_threshold_negative``, ``progress_reference``,
+    ``scale_observations``): they are how a genome is scored, not
     how the population evolves, so they are arguments here and not fields of
     :class:`~torchagent.config.AgentConfig`. :attr:`settings` returns them; the run records
     them (``config.toml``'s ``[problem]`` table and the checkpoint), and resuming with a
@@ -32,10 +33,16 @@ class EpisodicProblem:
     ``scenarios`` (N_s) reset seeds are drawn once per run from the run's generator and kept
     in the run's problem state (so in every checkpoint). Progressive mode: every genome
     plays scenario 1; after scenario j a genome goes on to scenario j + 1 only if its reward
-    passes :func:`passes` against F*_j, the best reward any genome has reached on scenario j
-    so far in the run (this round included); each round (one scenario, every genome still
-    in) runs as one batch. Full mode (``progressive=False``) plays every scenario, all in
-    one batch. Fitness: :func:`progressive_fitness`.
+    passes :func:`passes` against F*_j. With ``progress_reference = "previous_best"`` F*_j
+    is as Eq. 13 writes it, "the reward accumulated by the previous best genome in the j-th
+    scenario": the rewards of the best genome evaluated before this evaluation (the
+    champion, which elitism keeps in the population; a scenario it did not play sets no
+    bar), and in a run's first evaluation, which has no previous best, the best reward
+    reached on scenario j so far in it. With ``"running_best"`` (the default until the
+    paper's form has been benchmarked, issue #11) F*_j is the best reward any genome has
+    reached on scenario j in the run, this evaluation included (stricter). Each scenario of an
+    evaluation (every genome still in) runs as one batch. Full mode (``progressive=False``)
+    plays every scenario, all in one batch. Fitness: :func:`progressive_fitness`.
 
     Args:
         make_env: builds a batched env of a given number of copies.
@@ -43,8 +50,13 @@ class EpisodicProblem:
         scenarios: N_s, scenarios (episodes with fixed seeds) per evaluation (IV.A.1); >= 1.
         progressive: progressive evaluation (Eq. 13): a genome goes on to the next scenario
             only if it did well enough on this one; False plays every scenario.
-        progress_threshold: the fraction of the best reward F*_j a genome must reach to go
-            on (Eq. 13); its inverse (1.25) applies when F*_j < 0; in (0, 1].
+        progress_threshold: the fraction of F*_j a genome must reach to go on when
+            F*_j >= 0 (Eq. 13: 0.8); in (0, 1].
+        progress_threshold_negative: the multiple of F*_j a genome must reach to go on when
+            F*_j < 0 (Eq. 13: 1.2, so at most 20 % worse; the default 1.25 is the inverse
+            of 0.8 that torchagent used before); >= 1.
+        progress_reference: ``"previous_best"`` (Eq. 13) or ``"running_best"`` (see
+            above).
         backend, dtype, threads: the PopulationNet settings (``"auto"``: numba on CPU).
         device: where the networks run (None: the CPU); a CUDA device uses the torch
             backend, the environments stay where they are (numpy on the CPU).
@@ -72,6 +84,8 @@ class EpisodicProblem:
         scenarios: int = 5,
         progressive: bool = True,
         progress_threshold: float = 0.8,
+        progress_threshold_negative: float = 1.25,
+        progress_reference: str = "running_best",
         backend: Literal["auto", "torch", "numba"] = "auto",
         dtype: torch.dtype = torch.float32,
         threads: int | None = 1,
@@ -95,6 +109,9 @@ class EpisodicProblem:
             or not 0 < progress_threshold <= 1
         ):
             raise ValueError(f"progress_threshold must be in (0, 1], got {progress_threshold!r}")
+        negative = progress_threshold_negative
+        if isinstance(negative, bool) or not isinstance(negative, (int, float)) or negative < 1:
+            raise ValueError(f"progress_threshold_negative must be >= 1, got {negative!r}")
         self.make_env = make_env
         self.actions = ActionMap(action_space)
         self.observations = ObservationScaler(observation_space, scale_observations)
@@ -103,6 +120,13 @@ class EpisodicProblem:
         self.scenarios = int(scenarios)
         self.progressive = progressive
         self.progress_threshold = float(progress_threshold)
+        self.progress_threshold_negative = float(negative)
+        if progress_reference not in ("running_best", "previous_best"):
+            raise ValueError(
+                "progress_reference must be 'running_best' or 'previous_best', "
+                f"got {progress_reference!r}"
+            )
+        self.progress_reference = progress_reference
         self.scale_observations = scale_observations
         self.compact = compact
         self.backend = backend
@@ -122,6 +146,8 @@ class EpisodicProblem:
             "scenarios": self.scenarios,
             "progressive": self.progressive,
             "progress_threshold": self.progress_threshold,
+            "progress_threshold_negative": self.progress_threshold_negative,
+            "progress_reference": self.progress_reference,
             "scale_observations": self.scale_observations,
         }
 
@@ -132,6 +158,7 @@ class EpisodicProblem:
             seeds = [int(s) for s in rng.integers(0, 2**31 - 1, self.scenarios)]
             state["scenario_seeds"] = seeds
             state["best_rewards"] = [-math.inf] * self.scenarios
+            state.pop("best_fitness", None)
         return list(seeds)
 
     def _play(self, genomes: Sequence[Genome], seeds: Sequence[int]) -> Rollout:
@@ -180,7 +207,12 @@ class EpisodicProblem:
         if g == 0:
             return Evaluation([])
         seeds = self.scenario_seeds(rng, state)
-        best = [float(b) for b in state["best_rewards"]]
+        running = self.progress_reference == "running_best"
+        first = "best_fitness" not in state  # no previous best genome yet
+        if running:
+            f_star = [float(b) for b in state["best_rewards"]]
+        else:
+            f_star = [-math.inf if first else float(b) for b in state["best_rewards"]]
         rewards = np.zeros((g, self.scenarios))
         played = np.zeros((g, self.scenarios), dtype=bool)
         episodes = env_steps = 0
@@ -189,7 +221,8 @@ class EpisodicProblem:
             rewards[:] = out.returns.reshape(g, self.scenarios)
             played[:] = True
             episodes, env_steps = g * self.scenarios, out.env_steps
-            best = np.maximum(best, rewards.max(axis=0)).tolist()
+            if running:
+                f_star = np.maximum(f_star, rewards.max(axis=0)).tolist()
         else:
             from tqdm import tqdm
 
@@ -209,8 +242,17 @@ class EpisodicProblem:
                 played[active, j] = True
                 episodes += active.size
                 env_steps += out.env_steps
-                best[j] = max(best[j], float(out.returns.max()))
-                active = active[passes(out.returns, best[j], self.progress_threshold)]
-        state["best_rewards"] = best
+                if first or running:
+                    f_star[j] = max(f_star[j], float(out.returns.max()))
+                ratio, negative = self.progress_threshold, self.progress_threshold_negative
+                active = active[passes(out.returns, f_star[j], ratio, negative)]
         fitness = progressive_fitness(rewards, played, self.scenarios)
+        if running:
+            state["best_rewards"] = f_star
+            return Evaluation(fitness.tolist(), episodes=episodes, env_steps=env_steps)
+        top = int(np.argmax(fitness))
+        if first or fitness[top] > float(state["best_fitness"]):
+            # The best genome so far: its rewards are the next evaluation's F*.
+            state["best_fitness"] = float(fitness[top])
+            state["best_rewards"] = np.where(played[top], rewards[top], -math.inf).tolist()
         return Evaluation(fitness.tolist(), episodes=episodes, env_steps=env_steps)

@@ -30,8 +30,12 @@ def progressive_fitness(rewards: np.ndarray, played: np.ndarray, n_scenarios: in
     return (r.sum(axis=1) + floor) / n_scenarios
 
 
-def passes(rewards: np.ndarray, best: float, ratio: float = 0.8) -> np.ndarray:
+def passes(
+    rewards: np.ndarray, best: float, ratio: float = 0.8, negative: float = 1.25
+) -> np.ndarray:
     """Whether each reward earns the next scenario (section IV.A.1): at least ``ratio F*``
-    when ``F* >= 0``, at least ``F* / ratio`` when ``F* < 0`` (1.25 F* for 0.8)."""
-    threshold = ratio * best if best >= 0 else best / ratio
+    when ``F* >= 0`` and at least ``negative F*`` when ``F* < 0`` (the paper: 0.8 F* and
+    1.2 F*; the default 1.25 = 1 / 0.8). ``F* = -inf`` (no reference) lets every reward
+    pass."""
+    threshold = ratio * best if best >= 0 else negative * best
     return np.asarray(rewards) >= threshold
