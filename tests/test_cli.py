@@ -366,3 +366,24 @@ def test_config_file_and_set_override_it(tmp_path: Path) -> None:
     bad.write_text("[config]\nno_such_field = 1\n")
     out = cli("run", "xor", "--config", bad, "--run-dir", tmp_path / "d", "--quiet")
     assert out.returncode == 2 and "no_such_field" in out.stderr
+
+
+def test_the_paper_preset_is_written_to_the_run_directory(tmp_path: Path) -> None:
+    run_dir = tmp_path / "paper"
+    args = ("--generations", "1", "--pop-size", "10", "--scenarios", "2", "--quiet")
+    out = cli("run", "acrobot", "--preset", "paper", *args, "--run-dir", run_dir)
+    assert out.returncode == 0, out.stderr
+    state = load_checkpoint(run_dir / "checkpoints" / "latest.pt")
+    c = state.config
+    assert (c.structural_rates, c.add_edge_rate, c.diversity_target) == (
+        "per_element",
+        0.007,
+        "anchored",
+    )
+    assert c.population_size == 10  # the command line still overrides the preset
+    # acrobot's default is full evaluation; the paper's is progressive.
+    assert state.problem_settings["progressive"] is True
+    assert state.problem_settings["scenarios"] == 2
+    assert 'preset = "paper"' in (run_dir / "config.toml").read_text()
+    bad = cli("run", "acrobot", "--preset", "nope", cwd=tmp_path)
+    assert bad.returncode == 2 and "invalid choice: 'nope'" in bad.stderr

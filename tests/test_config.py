@@ -12,9 +12,20 @@ from torchagent.config import CONTROLLED_RATES, AgentConfig
 def test_defaults_are_the_design_table() -> None:
     c = AgentConfig()
     assert (c.weight_rate, c.weight_rate_min, c.weight_rate_max) == (0.1, 0.01, 0.2)
-    assert (c.add_edge_rate, c.add_node_rate) == (0.007, 0.003)
+    assert (c.structural_rates, c.add_edge_rate, c.add_node_rate) == ("per_element", 0.007, 0.003)
     assert (c.tournament_entrants, c.tournament_winners) == (5, 2)
     assert (c.k_d, c.k_i, c.beta_d, c.alpha_i) == (0.1, 0.1, 1.0, 1.1)
+    assert (c.rate_increase_cap, c.diversity_target, c.size_invariant_diversity) == (
+        0.0,
+        "anchored",
+        False,
+    )
+    # The long-run settings: expected additions per genome, what the release's per-element
+    # 0.007 and 0.003 give an Acrobot genome at the start (about 14 sources, 28 edges).
+    lr = AgentConfig.long_run()
+    assert (lr.structural_rates, lr.add_edge_rate, lr.add_node_rate) == ("per_genome", 0.1, 0.08)
+    assert (lr.rate_increase_cap, lr.diversity_target, lr.beta_d) == (0.1, "stepwise", 2.0)
+    assert lr.size_invariant_diversity and lr.diversity_floor == 1.0
     # min(ceil(N / 10), 8): 200 -> 8, 30 -> 3, 11 -> 2
     assert c.niche_count == 8
     assert AgentConfig(population_size=30).niche_count == 3
@@ -43,6 +54,21 @@ def test_defaults_are_the_design_table() -> None:
 def test_invalid_values_fail_naming_the_field(changes: dict[str, object], field: str) -> None:
     with pytest.raises(ValueError, match=f"^{field}"):
         AgentConfig(**changes)  # type: ignore[arg-type]
+
+
+def test_the_paper_preset_is_the_literal_algorithm() -> None:
+    p = AgentConfig.paper(population_size=100)
+    assert p.population_size == 100
+    assert (p.structural_rates, p.add_edge_rate, p.add_node_rate) == ("per_element", 0.007, 0.003)
+    assert (p.removal_factor, p.k_d, p.k_i, p.beta_d) == (0.8, 0.1, 0.1, 1.0)
+    assert (p.diversity_target, p.normalise_diversity, p.size_invariant_diversity) == (
+        "anchored",
+        False,
+        False,
+    )
+    assert (p.rate_increase_cap, p.improvement_clip, p.diversity_floor) == (0.0, 0.0, 0.0)
+    with pytest.raises(ValueError, match="unknown AgentConfig field"):
+        AgentConfig.paper(pop=3)
 
 
 def test_config_is_frozen_and_keyword_only() -> None:

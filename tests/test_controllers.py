@@ -264,3 +264,141 @@ def test_controllers_move_in_a_real_run() -> None:
     for name in CONTROLLED_RATES:
         lo, hi = config.rate_bounds()[name]
         assert lo <= st.rates[name] <= hi
+
+
+# ------------------------------------------------- controllers in their working range
+
+
+def test_eq11_caps_a_raise_as_the_authors_release_does() -> None:
+    bounds = {"w": (0.0, 1.0)}
+    # A stalled best: I_be = 1, I_av = 5, (I_be - I_av) / I_be = -4; capped at -0.1:
+    # mu = 0.1 e^{0.1 x 0.1} = 0.1 e^{0.01}, about 1 % up.
+    up = adaptation.update_mutation_rates({"w": 0.1}, 1.0, 5.0, 0.1, bounds, increase_cap=0.1)
+    assert up["w"] == pytest.approx(0.1 * math.exp(0.01))
+    # Uncapped (the literal Eq. 11): e^{0.4}.
+    literal = adaptation.update_mutation_rates({"w": 0.1}, 1.0, 5.0, 0.1, bounds)
+    assert literal["w"] == pytest.approx(0.1 * math.exp(0.4))
+    # A decrease is not capped: I_be = 1, I_av = 0 -> (1 - 0) / 1 = 1 -> e^{-0.1}.
+    down = adaptation.update_mutation_rates({"w": 0.1}, 1.0, 0.0, 0.1, bounds, increase_cap=0.1)
+    assert down["w"] == pytest.approx(0.1 * math.exp(-0.1))
+
+
+def test_size_invariant_and_stepwise_diversity_by_hand() -> None:
+    # Twice the size at the same MST length is half as diverse: 100 x 10 / 20.
+    assert adaptation.size_invariant_diversity(100.0, 20.0, 10.0) == pytest.approx(50.0)
+    assert adaptation.size_invariant_diversity(100.0, 20.0, 0.0) == 100.0  # no reference
+    # Mean size in Eq. 5 units: (0.5 x 2 nodes + 0.5 x 4 edges) and 0: mean (3 + 0) / 2.
+    assert adaptation.mean_size([[2, 0, 0, 4] + [0] * 11, [0] * 15]) == pytest.approx(1.5)
+    # Eq. 7's step from generation t - 1 to t: D_{t-1} (beta T - t) / (beta T - t + 1):
+    # 100 x (2 x 50 - 1) / (2 x 50 - 1 + 1) = 99; with beta = 1 at t = T: 100 x 0 / 1.
+    assert adaptation.stepwise_desired_diversity(100.0, 1, 50, 2.0) == pytest.approx(99.0)
+    assert adaptation.stepwise_desired_diversity(100.0, 50, 50, 1.0) == 0.0
+    with pytest.raises(ValueError, match="t >= 1"):
+        adaptation.stepwise_desired_diversity(100.0, 0, 50)
+
+
+def _constant(genomes: list[Genome]) -> list[float]:
+    return [0.0] * len(genomes)
+
+
+def test_d0_waits_for_a_generation_above_the_floor() -> None:
+    """Copies of one seed genome have D_t = 0: D_0 is not taken then (Eq. 7 would target 0
+    for the whole run); Eq. 9 leaves the ratio alone until a generation's D_t exceeds the
+    floor, whose D_t becomes D_0."""
+    from torchagent.initialization import initial_genome
+    from torchagent.innovation import InnovationRegistry
+
+    seed = initial_genome(3, 2, InnovationRegistry(3, 2), np.random.default_rng(1))
+    config = AgentConfig(population_size=30, generations=20, diversity_floor=25.0)
+    agent = Agent(_constant, config, seed=0, n_inputs=3, n_outputs=2, seed_genome=seed)
+    agent.tell(agent.evaluate(agent.ask()))
+    assert agent.state.diversity == 0.0 and agent.state.d0 == 0.0
+    start = agent.state.tournament_ratio
+    seen: list[tuple[float, float, float]] = []  # (raw D_t, D_0, ratio) per generation
+    agent.run(
+        20,
+        callbacks=[
+            lambda a, s: seen.append((s["diversity/mst"], a.state.d0, a.state.tournament_ratio))
+        ],
+    )
+    first = next(i for i, (d, _, _) in enumerate(seen) if d > 25.0)
+    assert first > 0  # the copies take a while to differ by more than the floor
+    for _, d0, ratio in seen[:first]:
+        assert d0 == 0.0 and ratio == start  # nothing to hold diversity to yet
+    assert seen[first][1] == seen[first][0]  # D_0 is that generation's D_t
+    assert all(d0 == seen[first][1] for _, d0, _ in seen[first:])
+
+
+def test_no_bloat_with_selection_off_and_rates_at_their_maxima() -> None:
+    """Per genome, expected removals are 0.8 x expected additions of each kind at any size.
+    With a fitness of pure noise (no selection on structure) and every rate pinned at its
+    maximum, the mean hidden-node count of an Acrobot-sized population drifts by a handful
+    of nodes in 50 generations (measured: +9.9, +8.2, +9.8 for seeds 0-2 at population 60;
+    one lineage alone, +2.0 in 50 mutations); with the paper's literal per-element rates
+    (removal per hidden node against addition per edge) it runs away (+458 for seed 0)."""
+
+    def grow(structural_rates: str, seed: int) -> float:
+        c = AgentConfig.paper() if structural_rates == "per_element" else AgentConfig.long_run()
+        pinned = {f"{n}_rate": getattr(c, f"{n}_rate_max") for n in CONTROLLED_RATES}
+        config = c.replace(population_size=60, generations=50, k_i=0.0, k_d=0.0, **pinned)
+        noise = np.random.default_rng(100 + seed)
+        agent = Agent(
+            lambda gs: noise.random(len(gs)).tolist(), config, seed=seed, n_inputs=6, n_outputs=3
+        )
+        history = agent.run().history
+        return history[-1]["size/hidden_mean"] - history[0]["size/hidden_mean"]
+
+    per_genome = [grow("per_genome", seed) for seed in range(3)]
+    assert float(np.mean(per_genome)) <= 12.0, per_genome
+    per_element = grow("per_element", 0)
+    assert per_element >= 100.0, per_element
+
+
+def test_per_genome_rates_are_expected_counts_at_any_size() -> None:
+    """Each structural operator fires ``rate`` times per genome in expectation (removals
+    ``removal_factor`` x that), whether the genome is small or large."""
+    from torchagent.initialization import initial_genome
+    from torchagent.innovation import InnovationRegistry
+    from torchagent.mutation import MutationRates, mutate
+
+    rng = np.random.default_rng(0)
+    for n_in, n_out in ((2, 1), (24, 4)):
+        reg = InnovationRegistry(n_in, n_out)
+        genome = initial_genome(n_in, n_out, reg, rng)
+        for kind in ("add_edge", "add_node", "remove_edge", "remove_node"):
+            rates = {
+                k: 0.0
+                for k in (
+                    "weight",
+                    "add_edge",
+                    "add_node",
+                    "remove_edge",
+                    "remove_node",
+                    "activation",
+                    "memory",
+                )
+            }
+            rates[kind] = 0.4
+            mr = MutationRates(**rates, per_genome=True)
+            changes = []
+            for _ in range(3000):
+                child = mutate(genome, mr, 0.2, reg, rng)
+                if kind.endswith("edge") and kind.startswith("add"):
+                    changes.append(len(child.edges) - len(genome.edges))
+                elif kind == "add_node":
+                    changes.append(child.num_hidden - genome.num_hidden)
+                elif kind == "remove_edge":
+                    changes.append(len(genome.edges) - len(child.edges))
+                else:
+                    changes.append(genome.num_hidden - child.num_hidden)
+            mean = float(np.mean(changes))
+            # Binomial(n, 0.4 / n): mean 0.4, sd about 0.63 / sqrt(3000) = 0.012; edge and
+            # node removals that would leave a node floating are skipped, so they fall
+            # a little short on small genomes.
+            # A small genome has few free pairs left and few edges it may lose (none that
+            # would leave a node floating), so some hits change nothing; the large one is
+            # far from either limit.
+            if n_in > 2:
+                assert mean == pytest.approx(0.4, abs=0.05), (n_in, kind, mean)
+            else:
+                assert 0.1 <= mean <= 0.45, (n_in, kind, mean)

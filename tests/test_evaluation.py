@@ -4,6 +4,7 @@ one-genome-at-a-time loop over Gymnasium's own env, and the progressive fitness 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium
@@ -88,9 +89,10 @@ def test_stopping_early_never_beats_playing_on_at_the_worst_score() -> None:
 
 
 def test_pass_thresholds() -> None:
-    # F* >= 0: at least 0.8 F*; F* < 0: at least 1.25 F*.
+    # F* >= 0: at least 0.8 F*; F* < 0: at least 1.25 F* by default, 1.2 F* as Eq. 13.
     assert passes(np.array([79.0, 80.0]), 100.0).tolist() == [False, True]
     assert passes(np.array([-126.0, -125.0]), -100.0).tolist() == [False, True]
+    assert passes(np.array([-121.0, -120.0]), -100.0, negative=1.2).tolist() == [False, True]
 
 
 def population(n: int, n_in: int, n_out: int, seed: int = 0) -> list[Genome]:
@@ -135,35 +137,129 @@ def test_batched_full_evaluation_equals_one_genome_at_a_time(env_id: str) -> Non
         steps += sum(n for _, n in runs)
     assert ev.fitness == pytest.approx(expected, rel=1e-9, abs=1e-9)
     assert ev.episodes == 12 and ev.env_steps == steps
+    # F* (the default, running best): the best reward of any genome on each scenario.
     assert state["best_rewards"] == pytest.approx(
         [max(one_at_a_time(g, env_id, s)[0] for g in genomes) for s in seeds]
     )
 
 
+def replay_progressive(rewards: np.ndarray, f_star: list[float] | None) -> tuple[np.ndarray, int]:
+    """Eq. 13's rule by hand: everyone plays scenario 1; a genome goes on past scenario j
+    when its reward reaches 0.8 F*_j (F*_j >= 0) or 1.2 F*_j (F*_j < 0); F*_j is the
+    previous best genome's reward, or (None: a run's first evaluation) the best so far."""
+    g, n = rewards.shape
+    active = list(range(g))
+    played = np.zeros_like(rewards, bool)
+    episodes = 0
+    for j in range(n):
+        played[active, j] = True
+        episodes += len(active)
+        bar = rewards[active, j].max() if f_star is None else f_star[j]
+        thr = 0.8 * bar if bar >= 0 else 1.2 * bar
+        active = [i for i in active if rewards[i, j] >= thr]
+    return played, episodes
+
+
 def test_progressive_evaluation_stops_genomes_below_the_threshold() -> None:
     genomes = population(12, 6, 3, seed=1)
-    problem = make_problem("Acrobot-v1", scenarios=3, dtype=torch.float64)
+    problem = make_problem(
+        "Acrobot-v1",
+        scenarios=3,
+        dtype=torch.float64,
+        progress_reference="previous_best",
+        progress_threshold_negative=1.2,
+    )
     state: dict = {}
     ev = problem.evaluate(genomes, np.random.default_rng(5), state)
     seeds = state["scenario_seeds"]
     rewards = np.array([[one_at_a_time(g, "Acrobot-v1", s)[0] for s in seeds] for g in genomes])
-    # Replay the rule by hand: everyone plays 1; F*_j is the best reward so far on j.
-    active = list(range(12))
-    played = np.zeros_like(rewards, bool)
-    episodes = 0
-    for j in range(3):
-        played[active, j] = True
-        episodes += len(active)
-        best = rewards[active, j].max()
-        thr = 0.8 * best if best >= 0 else 1.25 * best
-        active = [i for i in active if rewards[i, j] >= thr]
+    played, episodes = replay_progressive(rewards, None)
     assert ev.episodes == episodes < 36  # some genomes were stopped
-    assert ev.fitness == pytest.approx(progressive_fitness(rewards, played, 3).tolist())
-    # The seeds stay fixed for the run; F* only improves.
-    before = list(state["best_rewards"])
-    problem.evaluate(genomes[:4], np.random.default_rng(99), state)
+    fitness = progressive_fitness(rewards, played, 3)
+    assert ev.fitness == pytest.approx(fitness.tolist())
+    top = int(np.argmax(fitness))
+    assert state["best_rewards"] == pytest.approx(
+        np.where(played[top], rewards[top], -np.inf).tolist()
+    )
+    # The next evaluation measures against that genome's rewards; the seeds stay fixed.
+    f_star = list(state["best_rewards"])
+    ev2 = problem.evaluate(genomes[4:], np.random.default_rng(99), state)
     assert state["scenario_seeds"] == seeds
-    assert all(a >= b for a, b in zip(state["best_rewards"], before, strict=True))
+    played2, episodes2 = replay_progressive(rewards[4:], f_star)
+    assert ev2.episodes == episodes2
+    assert ev2.fitness == pytest.approx(progressive_fitness(rewards[4:], played2, 3).tolist())
+
+
+class Scripted(EpisodicProblem):
+    """Episode returns from a table (genome name, scenario index) -> return, to check the
+    bookkeeping of Eq. 13 on hand-worked cases."""
+
+    def __init__(self, table: dict[str, list[float]], scenarios: int) -> None:
+        space = spaces.Box(-1.0, 1.0, (1,), dtype=np.float64)
+        super().__init__(
+            lambda n: None,  # type: ignore[arg-type,return-value]
+            space,
+            spaces.Discrete(2),
+            scenarios=scenarios,
+            progress_reference="previous_best",
+            progress_threshold_negative=1.2,
+        )  # type: ignore[arg-type,return-value]
+        self.table = table
+        self.names: dict[int, str] = {}
+
+    def _play(self, genomes: Sequence[Genome], seeds: Sequence[int]) -> Rollout:
+        assert len(seeds) == 1  # progressive: one scenario per batch
+        j = self.seeds.index(seeds[0])
+        out = np.array([self.table[self.names[id(g)]][j] for g in genomes])
+        return Rollout(out, np.ones(len(genomes), dtype=np.int64))
+
+    def run(self, names: list[str], state: dict) -> list[float]:
+        genomes = population(len(names), 1, 2, seed=len(state))
+        self.names = {id(g): n for g, n in zip(genomes, names, strict=True)}
+        self.seeds = self.scenario_seeds(np.random.default_rng(0), state)
+        return list(self.evaluate(genomes, np.random.default_rng(0), state).fitness)
+
+
+def test_eq13_by_hand_positive_rewards() -> None:
+    table = {
+        "g0": [10, 9, 8], "g1": [9, 20, 5], "g2": [-5, 0, 0],
+        "h0": [8, 15, 0], "h1": [7, 0, 0],
+        "k0": [12, 25, 6],
+    }  # fmt: skip
+    problem, state = Scripted(table, 3), {}
+    # First evaluation: F*_j is the best so far on j. s1: F* = 10, bar 8: g0, g1 go on;
+    # s2: F* = 20, bar 16: g1 goes on; s3: g1 plays. g2 stopped after -5 counts -5 for
+    # each skipped scenario; g0's skipped one counts 0 (its worst played is positive).
+    assert problem.run(["g0", "g1", "g2"], state) == pytest.approx([19 / 3, 34 / 3, -5.0])
+    assert state["best_rewards"] == [9, 20, 5] and state["best_fitness"] == pytest.approx(34 / 3)
+    # Then F* is g1's: bars 7.2, 16, 4. h0 passes s1 (8), stops at s2 (15 < 16); h1 stops at
+    # s1 (7 < 7.2). Neither beats g1, so F* stays.
+    assert problem.run(["h0", "h1"], state) == pytest.approx([23 / 3, 7 / 3])
+    assert state["best_rewards"] == [9, 20, 5]
+    # k0 passes every bar and beats g1: its rewards are the new F*.
+    assert problem.run(["k0"], state) == pytest.approx([43 / 3])
+    assert state["best_rewards"] == [12, 25, 6]
+
+
+def test_eq13_by_hand_negative_rewards() -> None:
+    table = {"g0": [-10, -3], "g1": [-11.9, -50], "g2": [-12.5, 0], "h0": [-4, -3.7]}
+    problem, state = Scripted(table, 2), {}
+    # s1: F* = -10, bar 1.2 x -10 = -12: g0 and g1 go on, g2 (-12.5) stops and its skipped
+    # scenario counts its worst played, -12.5.
+    assert problem.run(["g0", "g1", "g2"], state) == pytest.approx([-6.5, -30.95, -12.5])
+    assert state["best_rewards"] == [-10, -3]
+    # Against g0's rewards: bars -12 and -3.6; h0 passes s1 (-4) and plays s2.
+    assert problem.run(["h0"], state) == pytest.approx([-3.85])
+    assert state["best_rewards"] == [-4, -3.7]
+
+
+def test_passes_is_the_paper_threshold() -> None:
+    r = np.array([7.9, 8.0, -12.1, -12.0, -np.inf])
+    assert passes(r, 10.0).tolist() == [False, True, False, False, False]
+    assert passes(r, -10.0, negative=1.2).tolist() == [True, True, False, True, False]
+    assert passes(r, -10.0).tolist() == [True, True, True, True, False]  # 1.25
+    assert passes(r, 0.0).tolist() == [True, True, False, False, False]
+    assert passes(r, -np.inf).all()  # no reference: every reward passes
 
 
 def test_numba_and_torch_backends_give_the_same_fitness() -> None:

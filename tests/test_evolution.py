@@ -264,6 +264,7 @@ def test_statistics_have_the_documented_entries() -> None:
         "fitness/median",
         "fitness/best_so_far",
         "diversity/mst",
+        "diversity/controlled",
         "diversity/desired",
         "selection/n_t",
         "selection/n_w",
@@ -354,3 +355,28 @@ def test_xor_solved_in_9_of_10_seeds() -> None:
     solved = [xor_generations(seed, 150, 100) for seed in range(10)]
     print("XOR generations to solve:", solved)
     assert sum(s is not None for s in solved) >= 9, solved
+
+
+def test_a_torchagent_0_1_checkpoint_loads_with_the_legacy_algorithm(tmp_path: Path) -> None:
+    """A format-1 checkpoint predates the per-genome structural rates, the stepwise and
+    size-invariant diversity, the D_0 floor and the cap of Eq. 11: it loads with the values
+    that reproduce how it ran, not with today's defaults."""
+    import torch
+
+    from torchagent.config import LEGACY
+
+    agent = Agent(XOR(), small_config(), seed=2)
+    agent.run(2)
+    data = state_to_data(agent.state)
+    data["format"] = "torchagent.checkpoint/1"
+    for key in ("seed_genome", "problem_settings", "new_evaluated", "timings", "size0"):
+        del data[key]
+    data.pop("diversity_controlled")
+    for key in LEGACY:
+        del data["config"][key]
+    torch.save(data, tmp_path / "old.pt")
+    state = load_checkpoint(tmp_path / "old.pt")
+    assert state.config.structural_rates == "per_element"
+    assert state.config.diversity_target == "anchored"
+    assert state.config.rate_increase_cap == 0.0 and not state.config.size_invariant_diversity
+    assert state.seed_genome is None and state.generation == 2
