@@ -1,0 +1,129 @@
+"""One AGENT run of a registered problem, its per-generation curves and its test score, kept
+as a small JSON file so that long benchmark scripts resume where they stopped.
+
+A run is named by its problem, its seed and the settings it changes from the problem's
+defaults (AgentConfig fields and the problem's evaluation settings); its file lies under
+``benchmarks/results/<folder>/``. The test score is the champion's mean return over 100
+starts that training never used (``fresh_seeds(training seeds, 100, 10_000 + seed)``, the
+seeds of ``tests/test_learning.py``), so figures are comparable with the README's.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from torchagent import registry
+from torchagent.cli import fresh_seeds
+from torchagent.config import AgentConfig
+from torchagent.evaluation import EpisodicProblem
+from torchagent.evolution import Agent
+
+RESULTS = Path(__file__).resolve().parent / "results"
+CURVES = (
+    "fitness/best",
+    "fitness/mean",
+    "fitness/best_so_far",
+    "selection/ratio",
+    "diversity/mst",
+    "diversity/controlled",
+    "diversity/desired",
+    "size/nodes_mean",
+    "size/edges_mean",
+    "size/hidden_mean",
+    "rates/weight",
+    "rates/add_edge",
+    "rates/add_node",
+    "rates/activation",
+    "rates/memory",
+)
+"""The per-generation statistics a run keeps."""
+TEST_STARTS = 100
+
+
+def run_name(problem: str, seed: int, changes: Mapping[str, Any]) -> str:
+    parts = [problem] + [f"{k}={v}" for k, v in sorted(changes.items())] + [f"seed{seed}"]
+    return "-".join(parts)
+
+
+def run(
+    folder: str,
+    problem: str,
+    seed: int,
+    changes: Mapping[str, Any] | None = None,
+    *,
+    preset: str | None = None,
+) -> dict[str, Any]:
+    """The run's record, from its file when it exists, else run now and written.
+
+    Args:
+        folder: the results folder under ``benchmarks/results``.
+        problem: a registered problem name.
+        seed: the run's seed.
+        changes: AgentConfig fields and evaluation settings to change.
+        preset: a preset of the problem's (``"long_run"``, ``"paper"``) to start from
+            instead of its defaults.
+    """
+    changes = dict(changes or {})
+    spec = registry.get(problem)
+    tag = {**changes, **({"preset": preset} if preset else {})}
+    path = RESULTS / folder / f"{run_name(problem, seed, tag)}.json"
+    if path.is_file():
+        return dict(json.loads(path.read_text()))
+    config_fields = {f for f in AgentConfig().to_dict()}
+    base = dict(spec.config)
+    settings = {k: v for k, v in changes.items() if k not in config_fields}
+    if preset == "paper":
+        base = {**spec.config, **spec.paper_config}
+        settings = {**spec.paper_settings, **settings}
+    config = AgentConfig.from_dict(
+        {**base, **{k: changes[k] for k in changes if k in config_fields}}
+    )
+    problem_obj = spec.build(settings)
+    agent = Agent(problem_obj, config, seed=seed)
+    start = time.perf_counter()
+    history = agent.run().history
+    seconds = time.perf_counter() - start
+    champion = agent.state.champion
+    assert champion is not None and champion.fitness is not None
+    record: dict[str, Any] = {
+        "problem": problem,
+        "seed": seed,
+        "changes": tag,
+        "seconds": seconds,
+        "generations": config.generations,
+        "population": config.population_size,
+        "train_fitness": float(champion.fitness),
+        "episodes": agent.state.episodes,
+        "env_steps": agent.state.env_steps,
+        "initial_rates": config.initial_rates(),
+        "ratio_bounds": [config.tournament_ratio_min, config.tournament_ratio_max],
+        "curves": {k: [_plain(h.get(k, float("nan"))) for h in history] for k in CURVES},
+        "champion": champion.to_dict(),
+    }
+    if isinstance(problem_obj, EpisodicProblem):
+        train = agent.state.problem_state.get("scenario_seeds", [])
+        seeds = fresh_seeds(train, TEST_STARTS, 10_000 + seed)
+        returns = problem_obj.episode_returns(champion, seeds)
+        record["test_mean"] = float(np.mean(returns))
+        record["test_std"] = float(np.std(returns))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(record))
+    tmp.replace(path)
+    return record
+
+
+def _plain(value: Any) -> float:
+    v = float(value)
+    return v if np.isfinite(v) else float("nan")
+
+
+def mean_std(values: list[float]) -> str:
+    a = np.asarray(values, dtype=np.float64)
+    return f"{a.mean():.1f} +- {a.std():.1f}"
