@@ -22,7 +22,6 @@ from torchagent.genome import Genome
 from torchagent.initialization import initial_population
 from torchagent.innovation import InnovationRegistry
 from torchagent.mutation import MutationRates, mutate
-from torchagent.state import EvolutionState
 
 N_INPUTS, N_OUTPUTS = 6, 3
 POPULATION = 1000
@@ -32,16 +31,7 @@ REPEATS = 5
 
 def default_rates() -> MutationRates:
     """The mutation rates of a run's first generation under the default AgentConfig."""
-    config = AgentConfig()
-    state = EvolutionState(
-        config=config,
-        n_inputs=N_INPUTS,
-        n_outputs=N_OUTPUTS,
-        registry=InnovationRegistry(N_INPUTS, N_OUTPUTS),
-        rng=np.random.default_rng(0),
-        rates=config.initial_rates(),
-    )
-    return state.mutation_rates()
+    return MutationRates.of(AgentConfig())
 
 
 def grow_population(registry: InnovationRegistry, rng: np.random.Generator) -> list[Genome]:

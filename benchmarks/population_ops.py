@@ -28,7 +28,6 @@ from torchagent.genome import Genome
 from torchagent.initialization import initial_population
 from torchagent.innovation import InnovationRegistry
 from torchagent.mutation import MutationRates, mutate
-from torchagent.state import EvolutionState
 
 N_INPUTS, N_OUTPUTS = 6, 3
 SIZES = (200, 2000, 10000)
@@ -39,16 +38,7 @@ BUDGET_S = {200: 0.02, 2000: 0.5, 10000: 5.0}
 
 def default_rates() -> MutationRates:
     """The mutation rates of a run's first generation under the default AgentConfig."""
-    config = AgentConfig()
-    state = EvolutionState(
-        config=config,
-        n_inputs=N_INPUTS,
-        n_outputs=N_OUTPUTS,
-        registry=InnovationRegistry(N_INPUTS, N_OUTPUTS),
-        rng=np.random.default_rng(0),
-        rates=config.initial_rates(),
-    )
-    return state.mutation_rates()
+    return MutationRates.of(AgentConfig())
 
 
 def population(size: int, rng: np.random.Generator) -> list[Genome]:

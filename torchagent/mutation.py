@@ -27,12 +27,13 @@ sorted ids and over the random draws.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
 from itertools import product
 
 import numpy as np
 
+from torchagent.config import AgentConfig
 from torchagent.genome import ACTIVATIONS, Activation, EdgeGene, Genome, NodeGene
 from torchagent.innovation import InnovationRegistry
 
@@ -72,6 +73,25 @@ class MutationRates:
     elements they act on (:func:`mutate` hits each with ``rate / count``, at most 1), so
     that the expected additions and removals do not grow with the network
     (config.structural_rates = 'per_genome')."""
+
+    @classmethod
+    def of(cls, config: AgentConfig, rates: Mapping[str, float] | None = None) -> MutationRates:
+        """The operators' rates for ``config`` at the controlled ``rates`` (default: the
+        initial ones): removals at ``removal_factor`` x additions (none without pruning),
+        no memory mutation with memory off, per genome or per element as
+        ``config.structural_rates`` says."""
+        r = config.initial_rates() if rates is None else rates
+        removal = config.removal_factor if config.pruning else 0.0
+        return cls(
+            weight=r["weight"],
+            add_edge=r["add_edge"],
+            add_node=r["add_node"],
+            remove_edge=removal * r["add_edge"],
+            remove_node=removal * r["add_node"],
+            activation=r["activation"],
+            memory=r["memory"] if config.memory else 0.0,
+            per_genome=config.structural_rates == "per_genome",
+        )
 
     def __post_init__(self) -> None:
         for f in fields(self):

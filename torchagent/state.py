@@ -90,20 +90,8 @@ class EvolutionState:
         return np.array([fitness_of(g) for g in self.genomes], dtype=np.float64)
 
     def mutation_rates(self) -> MutationRates:
-        """The rates the operators use (per element, or per genome: config.structural_rates),
-        removals at removal_factor x additions."""
-        r, c = self.rates, self.config
-        removal = c.removal_factor if c.pruning else 0.0
-        return MutationRates(
-            weight=r["weight"],
-            add_edge=r["add_edge"],
-            add_node=r["add_node"],
-            remove_edge=removal * r["add_edge"],
-            remove_node=removal * r["add_node"],
-            activation=r["activation"],
-            memory=r["memory"] if c.memory else 0.0,
-            per_genome=c.structural_rates == "per_genome",
-        )
+        """The rates the operators use now (:meth:`MutationRates.of`)."""
+        return MutationRates.of(self.config, self.rates)
 
 
 def fitness_of(g: Genome) -> float:
