@@ -9,7 +9,7 @@
 
 Every run uses the defaults of ``torchagent run PROBLEM`` but the setting it ablates, and
 reports the champion's training fitness and its mean over 100 starts never used in
-training (mean +- std over seeds). Runs are JSON files under ``benchmarks/results/runs/``,
+training (mean +- std over seeds). Runs are JSON files under ``benchmarks/results/records/``,
 reused when present (the runs at every default are ``benchmarks/controllers.py``'s too).
 The tables go
 to ``benchmarks/results/ablations.md`` and a picture to ``benchmarks/results/ablations.png``.
@@ -49,7 +49,7 @@ PAPER3 = {
 
 
 def table2(seeds: list[int]) -> tuple[list[str], dict[str, list[dict[str, Any]]]]:
-    runs = {name: [run("runs", "acrobot", s, ch) for s in seeds] for name, ch in TABLE2.items()}
+    runs = {name: [run("records", "acrobot", s, ch) for s in seeds] for name, ch in TABLE2.items()}
     lines = [
         "| Acrobot-v1 | training fitness | 100 unseen starts | the paper |",
         "|---|---|---|---|",
@@ -70,8 +70,8 @@ def table3(seeds: list[int]) -> tuple[list[str], dict[str, list[dict[str, Any]]]
     ]
     runs: dict[str, list[dict[str, Any]]] = {}
     for problem in TABLE3:
-        on = [run("runs", problem, s) for s in seeds]
-        off = [run("runs", problem, s, {"memory": False}) for s in seeds]
+        on = [run("records", problem, s) for s in seeds]
+        off = [run("records", problem, s, {"memory": False}) for s in seeds]
         runs[f"{problem} on"], runs[f"{problem} off"] = on, off
         cells = [
             mean_std([r[k] for r in rs]) for rs in (on, off) for k in ("train_fitness", "test_mean")

@@ -11,7 +11,7 @@ the figures the controllers are judged by: the largest final rate over its start
 nodes at the last generation over the first, the share of generations the ratio sat at a
 bound, the champion's training fitness and its mean over 100 unseen starts.
 
-Each run is a JSON file under ``benchmarks/results/runs/`` (made once, reused; shared with
+Each run is a JSON file under ``benchmarks/results/records/`` (made once, reused; shared with
 ``benchmarks/ablations.py``).
 
 Run: ``python benchmarks/controllers.py [--problems acrobot ...] [--seeds 0 1 ...]``.
@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--preset", default="long_run", help="default, long_run or paper")
     args = parser.parse_args(argv)
     for problem in args.problems:
-        records = [run("runs", problem, seed, preset=args.preset) for seed in args.seeds]
+        records = [run("records", problem, seed, preset=args.preset) for seed in args.seeds]
         print(f"\n{problem}:")
         head = ("seed", "max rate x", "nodes x", "at bound", "train", "test", "s")
         print(" ".join(f"{h:>{w}}" for h, w in zip(head, (4, 10, 8, 9, 9, 9, 6), strict=True)))
