@@ -102,7 +102,7 @@ def test_ctrl_c_finishes_the_generation_and_says_how_to_resume(tmp_path: Path) -
     import time
 
     run_dir, full = tmp_path / "int", tmp_path / "full"
-    common = ["--generations", "40", "--pop-size", "30", "--seed", "5", "--quiet"]
+    common = ["--generations", "20", "--pop-size", "30", "--seed", "5", "--quiet"]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(
         [sys.executable, "-m", "torchagent.cli", "run", "xor", *common, "--run-dir", str(run_dir)],
@@ -123,7 +123,7 @@ def test_ctrl_c_finishes_the_generation_and_says_how_to_resume(tmp_path: Path) -
     assert proc.returncode == 130, err
     assert f"resume with: torchagent resume {run_dir}" in err
     done = len(_history(run_dir))
-    assert 2 <= done < 40
+    assert 2 <= done < 20
     assert load_checkpoint(run_dir / "checkpoints" / "latest.pt").generation == done
     assert cli("resume", run_dir, "--quiet").returncode == 0
     assert cli("run", "xor", *common, "--run-dir", full).returncode == 0
@@ -153,11 +153,20 @@ def test_problems_lists_xor() -> None:
         (["resume", "/nonexistent/run"], "no run directory"),
     ],
 )
-def test_bad_input_is_one_line_and_status_2(args: list[str], message: str, tmp_path: Path) -> None:
-    out = cli(*args, cwd=tmp_path)  # where a run would write runs/NAME-seed0
-    assert out.returncode == 2
-    assert message in out.stderr
-    assert len(out.stderr.strip().splitlines()) == 1
+def test_bad_input_is_one_line_and_status_2(
+    args: list[str],
+    message: str,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from torchagent.cli import main
+
+    monkeypatch.chdir(tmp_path)  # where a run would write runs/NAME-seed0
+    assert main(args) == 2  # in process: the same entry point as the console script
+    err = capsys.readouterr().err
+    assert message in err
+    assert len(err.strip().splitlines()) == 1
     assert not (tmp_path / "runs").exists()  # nothing was written
 
 
