@@ -396,3 +396,21 @@ def test_the_paper_preset_is_written_to_the_run_directory(tmp_path: Path) -> Non
     assert 'preset = "paper"' in (run_dir / "config.toml").read_text()
     bad = cli("run", "acrobot", "--preset", "nope", cwd=tmp_path)
     assert bad.returncode == 2 and "invalid choice: 'nope'" in bad.stderr
+
+
+def test_main_runs_outside_the_main_thread(tmp_path: Path) -> None:
+    """Only the main thread may install the Ctrl-C handler; elsewhere (a notebook's worker
+    thread, a test runner's) main() runs without it instead of failing."""
+    import threading
+
+    from torchagent.cli import main
+
+    out: dict[str, int] = {}
+    args = ["run", "xor", "--generations", "1", "--pop-size", "10", "--quiet"]
+    thread = threading.Thread(
+        target=lambda: out.setdefault("rc", main([*args, "--run-dir", str(tmp_path / "t")]))
+    )
+    thread.start()
+    thread.join()
+    assert out == {"rc": 0}
+    assert load_checkpoint(tmp_path / "t" / "checkpoints" / "latest.pt").generation == 1
