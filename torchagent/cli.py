@@ -39,6 +39,7 @@ from torchagent.checkpoint import load_checkpoint
 from torchagent.config import EVALUATION_SETTINGS, LEGACY, AgentConfig
 from torchagent.evolution import Agent, Stats
 from torchagent.genome import Genome, atomic_write, atomic_write_text
+from torchagent.parallel import RayExecutor, WorkerError
 from torchagent.problem import Problem
 from torchagent.registry import ProblemSpec
 from torchagent.reporters import Progress, RunDirectory, TensorBoardLogger
@@ -258,6 +259,11 @@ def _evolve(
             result = None
         except KeyboardInterrupt:
             raise RunStopped(root, agent.state.generation, target, interrupted=True) from None
+        except WorkerError as err:
+            raise CLIError(
+                f"{err}\nthe checkpoint of generation {agent.state.generation} is kept; "
+                f"resume with: torchagent resume {root}"
+            ) from None
         finally:
             progress.close()
             board.close()
@@ -323,10 +329,20 @@ def cmd_run(args: argparse.Namespace) -> None:
     problem = _make_problem(spec, settings, args.device)
     if hasattr(problem, "progress") and "Box2D" in _env_entry_point(spec):
         problem.progress = not args.quiet  # long evaluations: a bar over the rounds
-    agent = Agent(problem, config, seed=args.seed)
-    root.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(root / "config.toml", config_toml(run_settings, settings, config))
-    _evolve(agent, root, config.generations, args.quiet, args.stop_after)
+    executor = _executor(args)
+    try:
+        agent = Agent(problem, config, seed=args.seed, executor=executor)
+    except ValueError as err:
+        raise CLIError(str(err)) from None
+    try:
+        if executor is not None:
+            _start(executor)  # before the run directory exists: a failed start leaves none
+        root.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(root / "config.toml", config_toml(run_settings, settings, config))
+        _evolve(agent, root, config.generations, args.quiet, args.stop_after)
+    finally:
+        if executor is not None:
+            executor.close()
 
 
 @dataclasses.dataclass
@@ -376,12 +392,26 @@ def cmd_resume(args: argparse.Namespace) -> None:
     _check_stop_after(args.stop_after)
     root: Path = args.run_dir
     run = _read_run(root)
+    executor = _executor(args)
     try:
-        agent = Agent.resume(root / "checkpoints" / "latest.pt", run.problem())
+        agent = Agent.resume(root / "checkpoints" / "latest.pt", run.problem(), executor=executor)
     except (FileNotFoundError, ValueError) as err:
         raise CLIError(str(err)) from None
     target = args.generations or agent.state.config.generations
-    _evolve(agent, root, target, args.quiet, args.stop_after)
+    try:
+        if executor is not None:
+            _start(executor)
+        _evolve(agent, root, target, args.quiet, args.stop_after)
+    finally:
+        if executor is not None:
+            executor.close()
+
+
+def _start(executor: RayExecutor) -> None:
+    try:
+        executor.start()
+    except (ConnectionError, ImportError, RuntimeError, ValueError) as err:
+        raise CLIError(f"cannot start the Ray workers: {err}") from None
 
 
 def _load_run(root: Path) -> tuple[RunSettings, EvolutionState, Genome]:
@@ -568,6 +598,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--run-dir", type=Path, help="where to write (default runs/NAME-seedS)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument("--stop-after", type=int, metavar="K", help=STOP_AFTER_HELP)
+    _add_worker_options(run)
     run.set_defaults(func=cmd_run)
 
     resume = sub.add_parser("resume", help="continue a run from its latest checkpoint")
@@ -575,6 +606,7 @@ def build_parser() -> argparse.ArgumentParser:
     resume.add_argument("--generations", type=int, help="total generations to reach")
     resume.add_argument("--quiet", action="store_true")
     resume.add_argument("--stop-after", type=int, metavar="K", help=STOP_AFTER_HELP)
+    _add_worker_options(resume)
     resume.set_defaults(func=cmd_resume)
 
     ev = sub.add_parser("eval", help="the champion on fresh episodes: mean and std")
@@ -604,6 +636,32 @@ def build_parser() -> argparse.ArgumentParser:
     problems = sub.add_parser("problems", help="list the problems 'run' knows")
     problems.set_defaults(func=cmd_problems)
     return parser
+
+
+def _add_worker_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="play the episodes on N Ray workers (a local Ray on this machine, or N of the "
+        "cluster's CPUs with --ray-address); the results are the same as in process",
+    )
+    parser.add_argument(
+        "--ray-address",
+        metavar="ADDR",
+        help="join the Ray cluster at ADDR (HOST:PORT of 'ray start --head'); its workers "
+        "play the episodes",
+    )
+
+
+def _executor(args: argparse.Namespace) -> RayExecutor | None:
+    """The executor ``--workers`` / ``--ray-address`` ask for (None: in process)."""
+    workers, address = args.workers, args.ray_address
+    if workers is None and address is None:
+        return None
+    if workers is not None and workers < 1:
+        raise CLIError(f"--workers must be >= 1, got {workers}")
+    return RayExecutor(workers, address=address)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

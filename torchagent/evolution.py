@@ -36,6 +36,7 @@ from torchagent.genome import Genome
 from torchagent.initialization import initial_population
 from torchagent.innovation import InnovationRegistry
 from torchagent.mutation import MutationRates, mutate
+from torchagent.parallel.executor import Executor, Playable
 from torchagent.problem import Evaluation, FitnessFn, Problem, problem_settings
 from torchagent.state import EvolutionState, fitness_of
 
@@ -62,6 +63,9 @@ class Agent:
         seed: seeds the run's only generator.
         n_inputs, n_outputs: network sizes, required with a plain callable.
         seed_genome: start from copies of this genome (a prescribed initial topology).
+        executor: where the problem's episodes are played (:mod:`torchagent.parallel`, e.g.
+            ``RayExecutor(workers=2)``); None: in process. The results are the same either
+            way. The caller closes it.
 
     Raises:
         ValueError: sizes missing or inconsistent.
@@ -76,6 +80,7 @@ class Agent:
         n_inputs: int | None = None,
         n_outputs: int | None = None,
         seed_genome: Genome | None = None,
+        executor: Executor | None = None,
     ) -> None:
         config = config or AgentConfig()
         if isinstance(problem, Problem):
@@ -92,6 +97,8 @@ class Agent:
                     f"seed_genome has {seed_genome.n_inputs} inputs and "
                     f"{seed_genome.n_outputs} outputs, the problem {n_inputs} and {n_outputs}"
                 )
+        if executor is not None:
+            use_executor(problem, executor)
         self.problem = problem
         self.state = EvolutionState(
             config=config,
@@ -104,13 +111,25 @@ class Agent:
         )
 
     @classmethod
-    def from_state(cls, state: EvolutionState, problem: Problem | FitnessFn) -> Agent:
+    def from_state(
+        cls,
+        state: EvolutionState,
+        problem: Problem | FitnessFn,
+        *,
+        executor: Executor | None = None,
+    ) -> Agent:
         """An agent that continues from ``state`` (e.g. one loaded from a checkpoint).
 
         Raises:
             ValueError: the problem's sizes or evaluation settings differ from the state's.
         """
-        agent = cls(problem, state.config, n_inputs=state.n_inputs, n_outputs=state.n_outputs)
+        agent = cls(
+            problem,
+            state.config,
+            n_inputs=state.n_inputs,
+            n_outputs=state.n_outputs,
+            executor=executor,
+        )
         if isinstance(problem, Problem) and (problem.n_inputs, problem.n_outputs) != (
             state.n_inputs,
             state.n_outputs,
@@ -137,14 +156,20 @@ class Agent:
         return agent
 
     @classmethod
-    def resume(cls, path: str | os.PathLike[str], problem: Problem | FitnessFn) -> Agent:
+    def resume(
+        cls,
+        path: str | os.PathLike[str],
+        problem: Problem | FitnessFn,
+        *,
+        executor: Executor | None = None,
+    ) -> Agent:
         """An agent continuing the run saved at ``path`` (see :meth:`save`); the resumed
         run is identical to the uninterrupted one.
 
         Raises:
             FileNotFoundError, ValueError: see :func:`torchagent.checkpoint.load_checkpoint`.
         """
-        return cls.from_state(checkpoint.load_checkpoint(path), problem)
+        return cls.from_state(checkpoint.load_checkpoint(path), problem, executor=executor)
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Checkpoint the whole state atomically (at any point, even between ask and tell);
@@ -205,6 +230,24 @@ class Agent:
             champion = self.state.champion
         assert champion is not None
         return RunResult(champion, self.state, history)
+
+
+def use_executor(problem: Problem | FitnessFn, executor: Executor) -> None:
+    """Have ``problem`` play its episodes through ``executor``.
+
+    Raises:
+        ValueError: the problem cannot be split into chunks (it is no
+            :class:`~torchagent.parallel.Playable` with an ``executor`` attribute, as
+            :class:`~torchagent.evaluation.EpisodicProblem` is).
+    """
+    if not isinstance(problem, Playable) or not hasattr(problem, "executor"):
+        name = getattr(problem, "name", None) or type(problem).__name__
+        raise ValueError(
+            f"problem {name!r} cannot be evaluated on workers: only problems that play "
+            "chunks of genomes (EpisodicProblem: the Gymnasium tasks) can; run it in "
+            "process (no --workers / --ray-address)"
+        )
+    problem.executor = executor
 
 
 # ------------------------------------------------------------ ask / tell

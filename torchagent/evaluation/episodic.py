@@ -15,6 +15,7 @@ from torchagent.evaluation.rollout import Rollout, rollout
 from torchagent.evaluation.spaces import ActionMap, ObservationScaler
 from torchagent.genome import Genome
 from torchagent.nn.population import PopulationNet
+from torchagent.parallel.executor import Executor, InProcess
 from torchagent.problem import EnvFactory, Evaluation
 
 
@@ -138,6 +139,9 @@ class EpisodicProblem:
         self.max_steps = max_steps
         self.name = name
         self.progress = progress
+        self.executor: Executor = InProcess()
+        """Where the episodes are played (:mod:`torchagent.parallel`); set by
+        ``Agent(..., executor=)``. Not pickled: a copy sent to a worker plays in process."""
 
     @property
     def settings(self) -> dict[str, Any]:
@@ -190,6 +194,21 @@ class EpisodicProblem:
             if close is not None:
                 close()
 
+    def play_chunk(self, genomes: Sequence[Genome], seeds: Sequence[int]) -> Rollout:
+        """Every genome on every seed, in this process, all in one batch: rows genome-major,
+        ``len(seeds)`` rows per genome. A row depends on its genome and its seed only, so
+        the genomes may be cut into chunks played anywhere (:mod:`torchagent.parallel`)."""
+        return self._play(genomes, seeds)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state.pop("executor", None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.executor = InProcess()
+
     def episode_returns(self, genome: Genome, seeds: Sequence[int]) -> np.ndarray:
         """The return of ``genome`` on one episode per seed, all in one batch (for testing
         a champion on fresh seeds).
@@ -197,7 +216,7 @@ class EpisodicProblem:
         Returns:
             ``(len(seeds),)`` returns, -inf for an episode that met a non-finite value.
         """
-        return self._play([genome], list(seeds)).returns
+        return self.executor.play(self, [genome], list(seeds)).returns
 
     def evaluate(
         self, genomes: Sequence[Genome], rng: np.random.Generator, state: dict[str, Any]
@@ -217,7 +236,7 @@ class EpisodicProblem:
         played = np.zeros((g, self.scenarios), dtype=bool)
         episodes = env_steps = 0
         if not self.progressive:
-            out = self._play(genomes, seeds)
+            out = self.executor.play(self, genomes, seeds)
             rewards[:] = out.returns.reshape(g, self.scenarios)
             played[:] = True
             episodes, env_steps = g * self.scenarios, out.env_steps
@@ -237,7 +256,7 @@ class EpisodicProblem:
             for j in rounds:
                 if active.size == 0:
                     break
-                out = self._play([genomes[int(i)] for i in active], [seeds[j]])
+                out = self.executor.play(self, [genomes[int(i)] for i in active], [seeds[j]])
                 rewards[active, j] = out.returns
                 played[active, j] = True
                 episodes += active.size

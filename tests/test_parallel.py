@@ -1,0 +1,362 @@
+"""Scale-out (torchagent.parallel): packing, chunking, and a real Ray on 127.0.0.1.
+
+The Ray tests start what they use and stop exactly that: a cluster started by the test
+(``ray start --head`` in its own process group, stopped with SIGTERM to that group), and
+local Ray instances started by the executor (``ray.init(address="local")``, shut down by
+``close``). Every listener stays on the loopback address (checked); dashboard and usage
+statistics are off.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+ray = pytest.importorskip("ray")  # the ray extra is part of [dev]: a skip fails the suite
+
+from torchagent import registry  # noqa: E402
+from torchagent.cli import main  # noqa: E402
+from torchagent.config import AgentConfig  # noqa: E402
+from torchagent.evaluation import EpisodicProblem, Rollout  # noqa: E402
+from torchagent.evolution import Agent  # noqa: E402
+from torchagent.genome import Genome  # noqa: E402
+from torchagent.parallel import (  # noqa: E402
+    InProcess,
+    RayExecutor,
+    chunk_bounds,
+    pack,
+    unpack,
+)
+
+LOOPBACK = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "RAY_USAGE_STATS_ENABLED": "0"}
+
+
+# ------------------------------------------------------------------ packing, chunks
+def _population(problem: str, generations: int, seed: int = 0) -> list[Genome]:
+    spec = registry.get(problem)
+    config = AgentConfig.from_dict({**spec.config, "population_size": 30})
+    agent = Agent(spec.build({"scenarios": 2}), config, seed=seed)
+    agent.run(generations)
+    return list(agent.state.genomes)
+
+
+def test_packing_round_trips_genomes_exactly() -> None:
+    genomes = _population("acrobot", 3)
+    assert any(g.num_hidden > 0 for g in genomes) and any(
+        n.memory for g in genomes for n in g.nodes.values()
+    )  # the case worth testing: hidden nodes with memory and each activation
+    back = unpack(pack(genomes))
+    assert back == genomes  # nodes (ids, kinds, activation, memory) and edges, in order
+    for a, b in zip(back, genomes, strict=True):
+        assert list(a.nodes) == list(b.nodes) and list(a.edges) == list(b.edges)
+        assert [e.weight for e in a.edges.values()] == [e.weight for e in b.edges.values()]
+    assert pack(genomes).nbytes < 24 * sum(len(g.nodes) + len(g.edges) for g in genomes)
+
+
+def test_packing_refuses_mixed_or_no_genomes() -> None:
+    a = Genome.build(2, 1, [], [])
+    b = Genome.build(3, 1, [], [])
+    with pytest.raises(ValueError, match="genome 1 has 3 inputs"):
+        pack([a, b])
+    with pytest.raises(ValueError, match="no genomes"):
+        pack([])
+
+
+@pytest.mark.parametrize(
+    ("n", "chunks", "expected"),
+    [
+        (10, 3, [(0, 4), (4, 7), (7, 10)]),
+        (2, 5, [(0, 1), (1, 2)]),
+        (6, 6, [(0, 1), (1, 2), (2, 3), (3, 4), (4, 5), (5, 6)]),
+        (0, 4, []),
+        (7, 1, [(0, 7)]),
+    ],
+)
+def test_chunk_bounds(n: int, chunks: int, expected: list[tuple[int, int]]) -> None:
+    assert chunk_bounds(n, chunks) == expected
+
+
+def test_chunk_bounds_refuses_bad_counts() -> None:
+    with pytest.raises(ValueError, match="chunks >= 1"):
+        chunk_bounds(5, 0)
+
+
+@pytest.mark.parametrize(
+    "problem", ["cartpole", "acrobot", "mountain_car", "mountain_car_discrete", "pendulum"]
+)
+def test_a_chunked_play_equals_one_play(problem: str) -> None:
+    """The premise of the executor: a genome's returns do not depend on the other genomes
+    of the call, bit for bit (the compiled envs and the numba net are row-wise)."""
+    genomes = _population(problem, 2)
+    built = registry.get(problem).build({})
+    assert isinstance(built, EpisodicProblem)
+    seeds = [3, 17, 99]
+    whole = built.play_chunk(genomes, seeds)
+    parts = [built.play_chunk(genomes[a:b], seeds) for a, b in chunk_bounds(len(genomes), 4)]
+    np.testing.assert_array_equal(np.concatenate([p.returns for p in parts]), whole.returns)
+    np.testing.assert_array_equal(np.concatenate([p.steps for p in parts]), whole.steps)
+
+
+def test_a_problem_that_cannot_be_split_is_refused_by_name() -> None:
+    with pytest.raises(ValueError, match="problem 'XOR' cannot be evaluated on workers"):
+        Agent(registry.get("xor").build({}), executor=InProcess())
+
+
+def test_bad_executor_settings_are_refused() -> None:
+    with pytest.raises(ValueError, match="workers must be an integer >= 1, got 0"):
+        RayExecutor(0)
+    with pytest.raises(ValueError, match="chunks_per_worker must be an integer >= 1"):
+        RayExecutor(2, chunks_per_worker=0)
+    with pytest.raises(ValueError, match="address must be a Ray address"):
+        RayExecutor(address=" ")
+
+
+def test_cli_refuses_bad_worker_counts(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    code = main(["run", "cartpole", "--workers", "0", "--run-dir", str(tmp_path / "r")])
+    assert code == 2 and "--workers must be >= 1, got 0" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+    code = main(["run", "xor", "--workers", "2", "--run-dir", str(tmp_path / "x")])
+    assert code == 2 and "cannot be evaluated on workers" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+
+
+# ------------------------------------------------------------------- a real cluster
+def _listeners() -> set[tuple[str, int]]:
+    """Every listening TCP socket of this machine: (hex local address, port)."""
+    out = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        with open(table) as fh:
+            for line in fh.readlines()[1:]:
+                fields = line.split()
+                if fields[3] == "0A":  # LISTEN
+                    addr, port = fields[1].split(":")
+                    out.add((addr, int(port, 16)))
+    return out
+
+
+def _is_loopback(hex_addr: str) -> bool:
+    if len(hex_addr) == 8:  # IPv4, little-endian: 127.x.x.x ends in 7F
+        return hex_addr.endswith("7F")
+    return hex_addr in ("00000000000000000000000001000000", "0000000000000000FFFF00000100007F")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture(scope="module")
+def cluster() -> Iterator[str]:
+    """A Ray head on 127.0.0.1 with 2 CPUs, started here and stopped here."""
+    before = _listeners()
+    port = _free_port()
+    ray_bin = Path(sys.executable).parent / "ray"
+    proc = subprocess.Popen(
+        [
+            str(ray_bin),
+            "start",
+            "--head",
+            "--block",
+            f"--port={port}",
+            "--num-cpus=2",
+            "--include-dashboard=false",
+            "--disable-usage-stats",
+            f"--object-store-memory={100 * 1024 * 1024}",
+        ],
+        env={**os.environ, **LOOPBACK},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    lines: list[str] = []
+    deadline = time.monotonic() + 180
+    assert proc.stdout is not None
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line and proc.poll() is not None:
+            break
+        lines.append(line)
+        if "Ray runtime started" in line:
+            break
+    else:  # pragma: no cover
+        pass
+    try:
+        assert any("Ray runtime started" in ln for ln in lines), "".join(lines)
+        new = _listeners() - before
+        assert new, "the cluster opened no listener"
+        outside = [(a, p) for a, p in new if not _is_loopback(a)]
+        assert not outside, f"Ray listens outside 127.0.0.1: {outside}"
+        yield f"127.0.0.1:{port}"
+    finally:
+        if ray.is_initialized():
+            ray.shutdown()
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def _history(run_dir: Path) -> list[dict[str, str]]:
+    with (run_dir / "history.csv").open() as fh:
+        return [
+            {k: v for k, v in r.items() if not k.startswith("time/")} for r in csv.DictReader(fh)
+        ]
+
+
+CARTPOLE = ["run", "cartpole", "--generations", "4", "--pop-size", "60", "--seed", "3", "--quiet"]
+
+
+def test_cli_runs_give_the_same_result_whatever_the_workers(tmp_path: Path, cluster: str) -> None:
+    runs = {
+        "in process": [],
+        "2 workers": ["--workers", "2"],
+        "3 workers": ["--workers", "3"],
+        "cluster": ["--ray-address", cluster],
+    }
+    for name, extra in runs.items():
+        code = main([*CARTPOLE, "--run-dir", str(tmp_path / name), *extra])
+        assert code == 0, name
+        assert not ray.is_initialized(), f"{name}: the executor left Ray running"
+    base = tmp_path / "in process"
+    history = _history(base)
+    assert len(history) == 4 and len({r["fitness/mean"] for r in history}) > 1
+    champion = (base / "champion.json").read_text()
+    for name in ("2 workers", "3 workers", "cluster"):
+        assert _history(tmp_path / name) == history, name
+        assert (tmp_path / name / "champion.json").read_text() == champion, name
+
+
+def test_a_local_pool_listens_on_loopback_only_and_stops(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", raising=False)
+    before = _listeners()
+    problem = registry.get("cartpole").build({})
+    genomes = _population("cartpole", 1)
+    with RayExecutor(2) as executor:
+        out = executor.play(problem, genomes, [1, 2])
+        opened = _listeners() - before
+        assert len(executor.worker_pids()) == 2 and ray.is_initialized()
+    assert opened, "Ray opened no listener"
+    outside = [(a, p) for a, p in opened if not _is_loopback(a)]
+    assert not outside, f"Ray listens outside 127.0.0.1: {outside}"
+    assert not ray.is_initialized()
+    assert not (_listeners() - before) & opened  # nothing of it is left listening
+    np.testing.assert_array_equal(out.returns, problem.play_chunk(genomes, [1, 2]).returns)
+
+
+class _KillOnce(EpisodicProblem):
+    """Acrobot, whose worker kills its own process (SIGKILL) in the middle of the first
+    chunk it plays after ``marker`` is armed; the marker records that it did."""
+
+    armed: Path
+    marker: Path
+
+    def play_chunk(self, genomes: Sequence[Genome], seeds: Sequence[int]) -> Rollout:
+        out = super().play_chunk(genomes, seeds)
+        if self.armed.exists() and not self.marker.exists():
+            self.marker.write_text(str(os.getpid()))
+            os.kill(os.getpid(), signal.SIGKILL)
+        return out
+
+
+class _Raises(EpisodicProblem):
+    armed: Path
+
+    def play_chunk(self, genomes: Sequence[Genome], seeds: Sequence[int]) -> Rollout:
+        if self.armed.exists():
+            raise FloatingPointError("the simulator blew up")
+        return super().play_chunk(genomes, seeds)
+
+
+def _subclassed(cls: type[EpisodicProblem], **attrs: Any) -> EpisodicProblem:
+    """The registry's acrobot problem (2 scenarios), as ``cls``."""
+    built = registry.get("acrobot").build({"scenarios": 2})
+    obj = cls.__new__(cls)
+    obj.__dict__.update(built.__dict__)
+    obj.__dict__.update(attrs)
+    return obj
+
+
+@pytest.fixture
+def by_value() -> Iterator[None]:
+    """This module's classes travel to the workers by value (tests/ is no package)."""
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    yield
+    ray.cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+
+
+def _acrobot_run(problem: EpisodicProblem, executor: Any, generations: int) -> Agent:
+    config = AgentConfig.from_dict({**registry.get("acrobot").config, "population_size": 40})
+    agent = Agent(problem, config, seed=5, executor=executor)
+    agent.run(generations)
+    return agent
+
+
+def test_a_worker_killed_mid_generation_is_replaced_and_the_run_unchanged(
+    tmp_path: Path, cluster: str, by_value: None
+) -> None:
+    plain = _acrobot_run(_subclassed(EpisodicProblem), None, 3)
+    armed, marker = tmp_path / "armed", tmp_path / "killed"
+    problem = _subclassed(_KillOnce, armed=armed, marker=marker)
+    with RayExecutor(address=cluster) as executor:
+        agent = _acrobot_run(problem, executor, 1)
+        pids = set(executor.worker_pids())
+        armed.touch()  # the next chunk kills its worker
+        agent.run(3)
+        assert marker.exists(), "no worker was killed"
+        killed = int(marker.read_text())
+        assert killed in pids and killed not in set(executor.worker_pids())
+    assert agent.state.champion == plain.state.champion
+    assert agent.state.genomes == plain.state.genomes
+    assert [g.fitness for g in agent.state.genomes] == [g.fitness for g in plain.state.genomes]
+
+
+def test_an_error_in_a_worker_names_the_problem_and_keeps_the_checkpoint(
+    tmp_path: Path, cluster: str, by_value: None, capsys: pytest.CaptureFixture[str]
+) -> None:
+    armed = tmp_path / "armed"
+    spec = registry.ProblemSpec(
+        "acrobot_raises",
+        "acrobot whose workers raise once armed",
+        lambda **s: _subclassed(_Raises, armed=armed),
+        config={"population_size": 30},
+    )
+    registry.register(spec)
+    run_dir = tmp_path / "run"
+    try:
+        args = ["acrobot_raises", "--run-dir", str(run_dir), "--quiet", "--generations", "4"]
+        code = main(["run", *args, "--stop-after", "2", "--ray-address", cluster])
+        assert code == 0
+        latest = run_dir / "checkpoints" / "latest.pt"
+        saved = latest.read_bytes()
+        armed.touch()
+        capsys.readouterr()
+        code = main(["resume", str(run_dir), "--ray-address", cluster, "--quiet"])
+        err = capsys.readouterr().err
+    finally:
+        registry.unregister("acrobot_raises")
+    assert code == 2
+    assert re.search(
+        r"problem .Acrobot-v1.: chunk \d+ of \d+ \(genomes \d+ to \d+ of \d+, "
+        r"seeds \[\d+, \d+\]\) failed in a Ray worker",
+        err,
+    ), err
+    assert "FloatingPointError: the simulator blew up" in err
+    assert "the checkpoint of generation 2 is kept" in err
+    assert latest.read_bytes() == saved
+    assert not ray.is_initialized()

@@ -1,0 +1,83 @@
+"""Where a population's episodes are played: in this process, or in chunks on workers.
+
+A problem that can be split (:class:`Playable`, e.g.
+:class:`~torchagent.evaluation.EpisodicProblem`) plays "every genome of a list on every
+seed of a list" as one pure call, :meth:`Playable.play_chunk`: what a genome scores depends
+on that genome and those seeds only, never on the other genomes of the call. So the list may
+be cut into chunks played anywhere, and the concatenated results are the same numbers,
+bit for bit, as one call in process. Everything random (the scenario seeds, Eq. 13's
+bookkeeping, the whole generation) stays in the driver: a worker only plays.
+
+An :class:`Executor` does the cutting and the playing. :class:`InProcess` (the default)
+makes one call here; :class:`~torchagent.parallel.ray_executor.RayExecutor` plays chunks on
+Ray actors, on this machine or on a cluster.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
+
+if TYPE_CHECKING:
+    from torchagent.evaluation.rollout import Rollout
+    from torchagent.genome import Genome
+
+
+@runtime_checkable
+class Playable(Protocol):
+    """A problem whose evaluation splits into independent chunks of genomes."""
+
+    name: str
+
+    def play_chunk(self, genomes: Sequence[Genome], seeds: Sequence[int]) -> Rollout:
+        """Every genome on every seed, in this process: rows genome-major,
+        ``len(seeds)`` rows per genome; row ``i`` depends on its genome and seed only."""
+        ...
+
+
+class Executor(Protocol):
+    """Plays a :class:`Playable`'s genomes, in process or on workers, with the results of
+    one in-process call."""
+
+    def play(self, problem: Playable, genomes: Sequence[Genome], seeds: Sequence[int]) -> Rollout:
+        """``problem.play_chunk(genomes, seeds)``'s result, however it was computed."""
+        ...
+
+    def close(self) -> None:
+        """Release the workers (and whatever the executor started); idempotent."""
+        ...
+
+
+class InProcess:
+    """The default executor: one call of ``play_chunk`` in this process."""
+
+    def play(self, problem: Playable, genomes: Sequence[Genome], seeds: Sequence[int]) -> Rollout:
+        return problem.play_chunk(genomes, seeds)
+
+    def close(self) -> None:
+        pass
+
+    def __repr__(self) -> str:
+        return "InProcess()"
+
+
+def chunk_bounds(n: int, chunks: int) -> list[tuple[int, int]]:
+    """``range(n)`` cut into at most ``chunks`` contiguous, non-empty parts whose sizes
+    differ by at most one, as ``(start, stop)`` pairs in order.
+
+    Raises:
+        ValueError: ``n < 0`` or ``chunks < 1``.
+    """
+    if n < 0 or chunks < 1:
+        raise ValueError(f"need n >= 0 and chunks >= 1, got n={n}, chunks={chunks}")
+    k = min(n, chunks)
+    if k == 0:
+        return []
+    size, extra = divmod(n, k)
+    bounds = []
+    start = 0
+    for i in range(k):
+        stop = start + size + (1 if i < extra else 0)
+        bounds.append((start, stop))
+        start = stop
+    return bounds
