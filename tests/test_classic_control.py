@@ -24,6 +24,7 @@ from problems.classic_control import (
     make_batched,
 )
 from problems.classic_control._float32 import scalar_f32_square
+from torchagent._jit import max_threads, thread_count
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning", "ignore::DeprecationWarning")
 
@@ -479,10 +480,11 @@ def test_bad_keep_is_named_and_drops_nothing(backend: str, rows: Any, message: s
 def test_compiled_step_equals_the_python_loop_bit_for_bit(
     task: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The numba-compiled step against the same loop run as Python (libm ``cos``/``sin``/
-    ``pow`` on Python floats, as Gymnasium's scalars) on random states (for Acrobot wrapped
-    angles and clipped velocities), non-finite values and both flag values: compilation
-    must change no bit (no fast-math, no ``pow(x, 2.0)`` turned into ``x * x``)."""
+    """The numba-compiled step, serial and split over two threads, against the same loop run
+    as Python (libm ``cos``/``sin``/``pow`` on Python floats, as Gymnasium's scalars) on
+    random states (for Acrobot wrapped angles and clipped velocities), non-finite values and
+    both flag values: compilation must change no bit (no fast-math, no ``pow(x, 2.0)``
+    turned into ``x * x``), and neither must the threads."""
     from problems.classic_control import _physics, batched
 
     physics = batched._PHYSICS[task]()
@@ -500,15 +502,28 @@ def test_compiled_step_equals_the_python_loop_bit_for_bit(
     state[:, :4] = np.array([np.nan, 30.0, -50.0, 7.0])[None, :]
     action = rng.integers(0, n_actions, n)
     flag = rng.random(n) < 0.5
-    got = physics.np_step(state, flag, action)
-    monkeypatch.setattr(_physics, "jit", lambda fn: fn)  # the same loop, as Python
+    variants: list[bool] = []
+    compiled = _physics.jit
+
+    def recording(fn: Callable[..., None], parallel: bool = False) -> Callable[..., None]:
+        variants.append(parallel)
+        return compiled(fn, parallel=parallel)
+
+    monkeypatch.setattr(_physics, "jit", recording)
+    serial = physics.np_step(state, flag, action)
+    threads = min(2, max_threads())  # the copies split over two threads where there are two
+    with thread_count(threads):
+        parallel = physics.np_step(state, flag, action)
+    assert variants == [False, threads > 1]
+    monkeypatch.setattr(_physics, "jit", lambda fn, parallel=False: fn)  # the loop, as Python
     expected = physics.np_step(state, flag, action)
-    for name, ours, theirs in zip(
-        ("state", "flag", "obs", "reward", "terminated"), got, expected, strict=True
-    ):
-        assert ours.dtype == theirs.dtype and ours.shape == theirs.shape, name
-        np.testing.assert_array_equal(ours, theirs, err_msg=name)  # NaN equals NaN here
-    assert got[4].any() and not got[4].all()  # both sides of the thresholds were met
+    for got in (serial, parallel):
+        for name, ours, theirs in zip(
+            ("state", "flag", "obs", "reward", "terminated"), got, expected, strict=True
+        ):
+            assert ours.dtype == theirs.dtype and ours.shape == theirs.shape, name
+            np.testing.assert_array_equal(ours, theirs, err_msg=name)  # NaN equals NaN here
+    assert serial[4].any() and not serial[4].all()  # both sides of the thresholds were met
 
 
 @pytest.mark.parametrize("backend", ["numpy", "torch"])

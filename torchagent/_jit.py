@@ -1,23 +1,166 @@
-"""The one place that compiles a plain-Python loop with numba, for the small kernels outside
-:mod:`torchagent.nn._numba_kernels` (the rollout's bookkeeping, the classic-control steps,
-the UAV segment distances).
+"""The one place that compiles with numba: :func:`jit`, for the population-net kernels
+(:mod:`torchagent.nn._numba_kernels`) and the small loops outside them (the rollout's
+bookkeeping, the classic-control steps, the UAV segment distances).
 
 Each function is written once, in the subset of Python numba compiles, and compiled on
-first use with ``fastmath`` off (so the arithmetic is IEEE, in the written order) and no
-on-disk cache (it would be written next to the source). numba is imported on the first
-call, so that importing torchagent does not pay for it.
+first use with ``fastmath`` off (so the arithmetic is IEEE, in the written order). numba is
+imported on first use (:func:`numba_module`), so that importing torchagent does not pay for
+it.
+
+The machine code is cached on disk (numba's ``cache=True``): a later process loads it
+instead of compiling again (the compile is most of a run's first generation). numba writes
+that cache next to the source file unless ``NUMBA_CACHE_DIR`` names a directory, which
+would put it into the source tree or site-packages; so before numba is first imported,
+``NUMBA_CACHE_DIR`` is set to :func:`cache_dir` unless the user has set it. numba checks a
+cached entry against the source file's time stamp and size, the function's bytecode, the
+argument types and the CPU, and compiles again when one of them differs.
+
+numba's cache index is keyed by the function's module, name and first line, not by the
+compile options, so the serial and the parallel variant of one function would load each
+other's code from it: the parallel variant is compiled from a renamed copy of the function
+(:func:`_renamed`). A loop that has both variants runs its copies (or genomes) in
+``for j in _jit.prange(n)``: numba's ``prange``, a plain ``range`` in the serial variant
+and in Python; reached through this module (:func:`__getattr__`) so that the modules that
+write such loops do not import numba themselves.
+
+Threads: :class:`thread_count` sets how many threads the parallel variants of a block get,
+and records it where :func:`block_threads` reads it without asking numba (asking launches
+numba's thread pool, which a serial process must never do: it is not safe to fork after,
+and it costs microseconds a step).
 """
 
 from __future__ import annotations
 
 import functools
+import os
+import threading
+import types
 from collections.abc import Callable
+from pathlib import Path
+from types import TracebackType
 from typing import Any
 
 
-@functools.cache
-def jit(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """``fn`` compiled by ``numba.njit`` (once per function)."""
-    import numba
+def cache_dir() -> Path:
+    """Where torchagent lets numba cache compiled code: ``$XDG_CACHE_HOME/torchagent/numba``,
+    or ``~/.cache/torchagent/numba`` where ``XDG_CACHE_HOME`` is unset or not an absolute
+    path (the XDG base directory rule)."""
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    base = Path(xdg) if os.path.isabs(xdg) else Path.home() / ".cache"
+    return base / "torchagent" / "numba"
 
-    return numba.njit(fastmath=False, cache=False, nogil=True)(fn)
+
+@functools.cache
+def numba_module() -> types.ModuleType:
+    """numba, imported with ``NUMBA_CACHE_DIR`` set to :func:`cache_dir` unless the
+    environment already sets it (to a non-empty value: an empty one is numba's default,
+    next to the source)."""
+    if not os.environ.get("NUMBA_CACHE_DIR"):
+        os.environ["NUMBA_CACHE_DIR"] = str(cache_dir())
+    import numba
+    from numba.core import config
+
+    # numba reads its environment once, on import: if something imported it before, this
+    # makes it read NUMBA_CACHE_DIR now (before any function of ours is decorated).
+    config.reload_config()
+    return numba
+
+
+def __getattr__(name: str) -> Any:
+    """``prange``: numba's parallel range, for the loops compiled by :func:`jit` (imports
+    numba on first use)."""
+    if name == "prange":
+        return numba_module().prange
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _renamed(fn: Callable[..., Any], suffix: str) -> Callable[..., Any]:
+    """A copy of ``fn`` (same code, globals and defaults) whose qualified name ends in
+    ``suffix``, so that numba caches it apart from ``fn``."""
+    assert isinstance(fn, types.FunctionType)
+    copy = types.FunctionType(
+        fn.__code__, fn.__globals__, fn.__name__, fn.__defaults__, fn.__closure__
+    )
+    copy.__qualname__ = f"{fn.__qualname__}_{suffix}"
+    copy.__module__ = fn.__module__
+    copy.__doc__ = fn.__doc__
+    return copy
+
+
+def jit(fn: Callable[..., Any], *, parallel: bool = False) -> Callable[..., Any]:
+    """``fn`` compiled by ``numba.njit`` (once per function and variant; the machine code
+    cached on disk): serial, or with ``parallel`` its ``prange`` loops split over numba's
+    threads (``numba.set_num_threads``)."""
+    return _compiled(fn, parallel)
+
+
+@functools.cache
+def _compiled(fn: Callable[..., Any], parallel: bool) -> Callable[..., Any]:
+    numba = numba_module()
+    options: dict[str, Any] = {"fastmath": False, "cache": True, "nogil": True}
+    if parallel:
+        return numba.njit(parallel=True, **options)(_renamed(fn, "parallel"))
+    return numba.njit(**options)(fn)
+
+
+def max_threads() -> int:
+    """The most threads numba's parallel loops may use (``NUMBA_NUM_THREADS``)."""
+    return int(vars(numba_module().config)["NUMBA_NUM_THREADS"])
+
+
+_block = threading.local()
+
+
+def block_threads() -> int | None:
+    """The threads of the innermost :class:`thread_count` block of the calling thread, None
+    outside any."""
+    threads: int | None = getattr(_block, "threads", None)
+    return threads
+
+
+class thread_count:  # noqa: N801 (a context manager, used as a function)
+    """Run the parallel loops of this block on ``threads`` threads, per calling thread (and
+    restored afterwards).
+
+    ``n > 1`` sets numba's thread count (``numba.set_num_threads``) unless the enclosing
+    block has already; 1 makes the loops that follow the block (the classic-control steps,
+    a :class:`~torchagent.nn.population.PopulationNet` built with ``threads=None``) take
+    their serial variant and leaves numba alone; None leaves everything as it is. Cheap to
+    enter where nothing changes: a rollout enters one every step.
+
+    Raises:
+        ValueError: ``threads`` exceeds numba's maximum (``NUMBA_NUM_THREADS``).
+    """
+
+    __slots__ = ("_before", "_numba_before", "threads")
+
+    def __init__(self, threads: int | None) -> None:
+        self.threads = threads
+        self._before: int | None = None
+        self._numba_before: int | None = None
+
+    def __enter__(self) -> None:
+        threads = self.threads
+        self._before = before = getattr(_block, "threads", None)
+        self._numba_before = None
+        if threads is None or threads == before:
+            return
+        if threads > 1:
+            numba = numba_module()
+            current = numba.get_num_threads()
+            if current != threads:
+                numba.set_num_threads(threads)
+                self._numba_before = current
+        _block.threads = threads
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if self.threads is None:
+            return
+        _block.threads = self._before
+        if self._numba_before is not None:
+            numba_module().set_num_threads(self._numba_before)

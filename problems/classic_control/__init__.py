@@ -27,9 +27,11 @@ Two backends (their speeds: ``benchmarks/envs.py``):
   (:mod:`problems.classic_control._float32`; Acrobot's libm ``pow``). So observations
   (float32), rewards (float64), ``terminated``, ``truncated`` and the float64 state equal
   Gymnasium's exactly. Acrobot, the costliest task, and CartPole step in per-copy loops
-  compiled by numba on first use, which pay no numpy
-  per-call overhead at the few copies of a progressive evaluation's later rounds; the
-  other three tasks are cheap enough as numpy array operations.
+  compiled by numba on first use (and cached on disk, :mod:`torchagent._jit`), which pay
+  no numpy per-call overhead at the few copies of a progressive evaluation's later rounds,
+  and split the copies over threads inside a ``torchagent._jit.thread_count`` block of
+  several (a rollout's ``threads``), to the same bits; the other three tasks are cheap
+  enough as numpy array operations.
 - ``"torch"``, differentiable and device-agnostic: the same equations in one torch dtype
   (float32 by default, float64 on request), written functionally (no in-place update of
   anything autograd may need), so gradients flow from observations and rewards back to

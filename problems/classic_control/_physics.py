@@ -12,7 +12,7 @@ import numpy.typing as npt
 import torch
 
 from problems._batch import F32, F64, Bools
-from torchagent._jit import jit
+from torchagent._jit import block_threads, jit
 
 
 class Physics:
@@ -60,12 +60,18 @@ def run_loop(
     loop: Callable[..., None], state: F64, action: npt.NDArray[Any], obs_dim: int, *params: Any
 ) -> tuple[F64, F32, Bools]:
     """One step of every copy by a task's ``loop(state, action, *params, new_state, obs,
-    terminated)``, compiled (:func:`torchagent._jit.jit`):
-    ``(new_state, obs, terminated)``."""
+    terminated)``, compiled (:func:`torchagent._jit.jit`): ``(new_state, obs, terminated)``.
+
+    The loop runs its copies in ``_jit.prange``: split over numba's threads inside a
+    :class:`~torchagent._jit.thread_count` block of more than one thread (a rollout with
+    ``threads``), one after the other otherwise. Each copy's arithmetic is the same either
+    way, so are the bits.
+    """
     n = state.shape[1]
     new_state = np.empty((state.shape[0], n))
     obs = np.empty((n, obs_dim), dtype=np.float32)
     terminated = np.empty(n, dtype=np.bool_)
     state, action = np.ascontiguousarray(state), np.ascontiguousarray(action, dtype=np.int64)
-    jit(loop)(state, action, *params, new_state, obs, terminated)
+    parallel = (block_threads() or 1) > 1
+    jit(loop, parallel=parallel)(state, action, *params, new_state, obs, terminated)
     return new_state, obs, terminated

@@ -15,6 +15,7 @@ from gymnasium.envs.classic_control.acrobot import AcrobotEnv
 
 from problems._batch import F32, F64, Bools
 from problems.classic_control._physics import Physics, run_loop
+from torchagent import _jit
 
 
 def _torch_wrap(x: torch.Tensor, m: float, big_m: float) -> torch.Tensor:
@@ -51,9 +52,13 @@ def _acrobot_loop(
         c[11], c[12], c[13], c[14], c[15], c[16], c[17], c[18], c[19], c[20],
     )  # fmt: skip
     diff = pi - (-pi)
-    ks = np.empty((4, 4))
-    y = np.empty(4)
-    for j in range(state.shape[1]):
+    n = state.shape[1]
+    # Scratch rows of its own for each copy: the copies may run on several threads.
+    ks_all = np.empty((n, 4, 4))
+    y_all = np.empty((n, 4))
+    for j in _jit.prange(n):
+        ks = ks_all[j]
+        y = y_all[j]
         a = torques[action[j]]
         for stage in range(4):
             h = 0.0 if stage == 0 else (dt if stage == 3 else dt2)
@@ -153,7 +158,8 @@ class Acrobot(Physics):
     ## Notes on bit-exactness
 
     The numpy backend steps every copy in one loop (:func:`_acrobot_loop`), compiled by
-    numba on first use, in float64 as Gymnasium: its ``_dsdt``, ``rk4``, ``wrap`` and
+    numba on first use (the copies split over threads in a block of several, each copy's
+    arithmetic unchanged), in float64 as Gymnasium: its ``_dsdt``, ``rk4``, ``wrap`` and
     ``bound`` operation for operation, with libm ``pow`` where Gymnasium squares numpy
     float64 scalars (``x ** 2`` is not ``x * x`` in about 1 case in 1000, and the chaos
     makes that visible). Gymnasium's reset state is float32, so the first observation uses

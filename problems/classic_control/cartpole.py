@@ -14,6 +14,7 @@ from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 
 from problems._batch import F32, F64, Bools
 from problems.classic_control._physics import Physics, run_loop
+from torchagent import _jit
 
 
 def _cartpole_loop(
@@ -29,7 +30,7 @@ def _cartpole_loop(
     force_mag, pml, total, gravity, length, four_thirds, masspole, tau, x_thr, th_thr = (
         c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9],
     )  # fmt: skip
-    for j in range(state.shape[1]):
+    for j in _jit.prange(state.shape[1]):
         x, x_dot, theta, theta_dot = state[0, j], state[1, j], state[2, j], state[3, j]
         force = force_mag if action[j] == 1 else -force_mag
         costheta = math.cos(theta)
@@ -98,9 +99,9 @@ class CartPole(Physics):
     ## Notes on bit-exactness
 
     The numpy backend steps every copy in one loop (:func:`_cartpole_loop`), compiled by
-    numba on first use: Gymnasium's float64 operations in its order, so the same bits. The
-    torch backend writes the same equations in one dtype, with the force
-    ``(2 action - 1) * 10``.
+    numba on first use (the copies split over threads in a block of several): Gymnasium's
+    float64 operations in its order, so the same bits. The torch backend writes the same
+    equations in one dtype, with the force ``(2 action - 1) * 10``.
 
     ## References
 

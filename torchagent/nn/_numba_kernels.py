@@ -20,22 +20,22 @@ form. They differ in how a genome's environments are laid out:
   back.
 
 fastmath stays off: it would let LLVM reassociate the edge sums and flush subnormals, so the
-fast path would no longer add the terms in the reference's order. ``cache=False``: a cache
-would be written next to this file (site-packages or the source tree) the first time it
-runs.
+fast path would no longer add the terms in the reference's order. The compiled code is
+cached on disk, in the user's cache directory (:mod:`torchagent._jit`).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
-from contextlib import AbstractContextManager, contextmanager, nullcontext
-from typing import Any
+from collections.abc import Callable
 
-import numba
 import numpy as np
 
-__all__ = ["LANES", "kernel", "max_threads", "thread_count"]
+from torchagent._jit import block_threads, jit, max_threads, numba_module, thread_count
+
+numba = numba_module()  # NUMBA_CACHE_DIR set before numba's first import
+
+__all__ = ["LANES", "block_threads", "kernel", "max_threads", "thread_count"]
 
 LANES = 8
 """Environments evaluated together by ``_step_lanes``, whose accumulators are spelled out
@@ -231,11 +231,8 @@ def _step_lanes(
 # Each kernel comes parallel (prange over genomes on numba's threading layer) and serial
 # (prange is range: no thread pool is ever started, so it is safe in forked workers and
 # from several Python threads at once). Both compile lazily, on first use.
-_OPTIONS: dict[str, Any] = {"fastmath": False, "cache": False, "nogil": True, "boundscheck": False}
 _KERNELS: dict[tuple[bool, bool], Callable[..., None]] = {
-    (lanes, parallel): numba.njit(parallel=parallel, **_OPTIONS)(
-        _step_lanes if lanes else _step_single
-    )
+    (lanes, parallel): jit(_step_lanes if lanes else _step_single, parallel=parallel)
     for lanes in (False, True)
     for parallel in (False, True)
 }
@@ -244,27 +241,3 @@ _KERNELS: dict[tuple[bool, bool], Callable[..., None]] = {
 def kernel(*, lanes: bool, parallel: bool) -> Callable[..., None]:
     """The compiled step: ``_step_lanes`` or ``_step_single``, parallel or serial."""
     return _KERNELS[(lanes, parallel)]
-
-
-def max_threads() -> int:
-    """The most threads numba's parallel kernels may use (``NUMBA_NUM_THREADS``)."""
-    return int(vars(numba.config)["NUMBA_NUM_THREADS"])
-
-
-def thread_count(threads: int | None) -> AbstractContextManager[None]:
-    """Run the parallel kernels of this block on ``threads`` threads (numba's setting is
-    per calling thread and restored afterwards); None or 1 leaves it alone, at the cost of
-    a ``nullcontext`` (this wraps every step of a rollout)."""
-    if threads is None or threads == 1:
-        return nullcontext()
-    return _threads(threads)
-
-
-@contextmanager
-def _threads(threads: int) -> Iterator[None]:
-    before = numba.get_num_threads()
-    numba.set_num_threads(threads)
-    try:
-        yield
-    finally:
-        numba.set_num_threads(before)

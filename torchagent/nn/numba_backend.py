@@ -4,9 +4,9 @@ Compiled CPU loops, parallel over genomes, that walk each genome's incoming edge
 topological order for all of its environments at once (the kernels are in
 :mod:`torchagent.nn._numba_kernels`), over the flat arrays of a
 :class:`~torchagent.nn.program.Program` as they are. Inference only: the weights' values
-are read, no autograd is recorded. A kernel compiles on its first call (once per process,
-dtype and kernel); :func:`~torchagent.nn.population.warm_up_numba` does it
-ahead of time and reports the time.
+are read, no autograd is recorded. A kernel compiles on its first call (once per dtype and
+kernel, then cached on disk for later processes, :mod:`torchagent._jit`);
+:func:`~torchagent.nn.population.warm_up_numba` does it ahead of time and reports the time.
 """
 
 from __future__ import annotations
@@ -34,7 +34,9 @@ class NumbaBackend:
         envs_per_genome: environments (rows) per genome.
         dtype: the state's dtype; a call with weights of another dtype restarts the state
             in that one.
-        threads: None for the parallel kernel on numba's thread count, 1 for the serial
+        threads: None for the threads of the enclosing
+            :class:`~torchagent._jit.thread_count` block (the serial kernel where that is 1)
+            or, outside any, the parallel kernel on numba's thread count; 1 for the serial
             kernel, ``n > 1`` for the parallel kernel on ``n`` threads.
 
     Raises:
@@ -125,9 +127,15 @@ class NumbaBackend:
         state = (self._np_vals, self._np_u1, self._np_u2, self._np_fresh)
         consts = (t(0.0), t(1.0), t(2.0), t(SIGMOID_SCALE[Activation.MOD_SIGMOID]))
         lanes = self._lanes > 1
-        kernel = kernels.kernel(lanes=lanes, parallel=self.threads != 1)
+        threads = self.threads
+        if threads is None:  # the enclosing thread_count block's, else numba's count
+            block = kernels.block_threads()
+            parallel = block is None or block > 1
+        else:
+            parallel = threads != 1
+        kernel = kernels.kernel(lanes=lanes, parallel=parallel)
         extra = (self.envs_per_genome,) if lanes else ()
-        with kernels.thread_count(self.threads):
+        with kernels.thread_count(threads):
             kernel(x, out, *state, *structure, weight, genomes, *extra, *consts)
         if active is None:
             self._np_fresh[:] = 0

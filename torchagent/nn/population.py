@@ -18,8 +18,9 @@ Two backends compute the same thing:
   :meth:`PopulationNet.detach_state`.
 - ``"numba"`` (:mod:`torchagent.nn.numba_backend`): compiled CPU loops, parallel over
   genomes. The fast path for CPU rollouts, without autograd. numba is imported when a
-  numba net is first built, and a kernel compiles on its first call (once per process,
-  dtype and kernel; :func:`warm_up_numba` does it ahead of time and reports the time).
+  numba net is first built, and a kernel compiles on its first call (once per dtype and
+  kernel; :func:`warm_up_numba` does it ahead of time and reports the time), or loads
+  from numba's on-disk cache where an earlier process compiled it (:mod:`torchagent._jit`).
 
 ``backend="auto"`` picks numba on the CPU, torch elsewhere.
 """
@@ -88,10 +89,13 @@ class PopulationNet(nn.Module):
         backend: ``"torch"``, ``"numba"`` or ``"auto"`` (numba on the CPU, else torch).
         dtype: ``torch.float32`` or ``torch.float64``, for weights and computation.
         device: where the torch backend runs (CPU by default); numba needs the CPU.
-        threads: numba only. None runs the parallel kernel on numba's thread count
-            (``numba.set_num_threads``, ``NUMBA_NUM_THREADS``); 1 a serial kernel that never
-            starts numba's threading layer (the choice inside process-pool workers or
-            several Python threads); ``n > 1`` the parallel kernel on ``n`` threads.
+        threads: numba only. None follows the enclosing
+            :class:`~torchagent._jit.thread_count` block (a rollout's threads: the serial
+            kernel where that is 1) and, outside any, runs the parallel kernel on numba's
+            thread count (``numba.set_num_threads``, ``NUMBA_NUM_THREADS``); 1 a serial
+            kernel that never starts numba's threading layer (the choice inside process-pool
+            workers or several Python threads); ``n > 1`` the parallel kernel on ``n``
+            threads.
 
     Raises:
         TypeError: an element of ``genomes`` is not a Genome.
