@@ -105,9 +105,13 @@ class RayExecutor:
         address: a running cluster's address (``HOST:PORT`` of ``ray start --head``); None
             starts a local Ray instance with ``workers`` CPUs, stopped by :meth:`close`.
             If Ray is already initialised in this process, that instance is used as it is.
-        chunks_per_worker: the chunks each evaluation is cut into, per worker; more than one
-            lets a fast worker take another chunk while a slow one finishes (episodes
-            differ in length); each chunk costs a round trip.
+        chunks_per_worker: the chunks each evaluation is cut into, per worker. One (the
+            default) keeps each worker's batch as large as possible: a chunk's rollout pays
+            its per-step Python cost once, whatever its size, which is what dominates the
+            fast batched tasks (Acrobot on 1 worker: +54 % per generation with 2 chunks,
+            measured). More lets a worker that finished early take another chunk while a
+            slow one finishes (Box2D episodes differ in length); each chunk costs a round
+            trip.
         max_restarts: how often Ray restarts a worker whose process died, and how often it
             runs a call again on the restarted worker.
         object_store_memory: bytes of Ray's object store for a local instance (None: Ray's
@@ -122,7 +126,7 @@ class RayExecutor:
         workers: int | None = None,
         *,
         address: str | None = None,
-        chunks_per_worker: int = 2,
+        chunks_per_worker: int = 1,
         max_restarts: int = 3,
         object_store_memory: int | None = None,
     ) -> None:

@@ -1,0 +1,274 @@
+"""Scale-out figures (issue 15), each measured in this one run on this machine.
+
+1. Ray overhead: Acrobot-v1 generations at population 200 (every genome on the same 5
+   scenarios) in process and on 1 Ray worker, warm (after a first generation), seconds per
+   generation and the overhead in percent (target <= 10 %).
+2. Workers: one generation of LunarLander-v3 and of BipedalWalker-v3 at population 200
+   (their registry evaluation settings), on 1 and on 2 workers, from the same state, with
+   the speed-up (target >= 1.7x on 2 cores). The fitnesses are asserted equal.
+3. Threads: Acrobot's full generation (as 1.) in process with 1 and 2 threads, and the
+   speed-up (target >= 1.6x); fitnesses asserted equal.
+4. Kernel cache: the first generation of a fresh process (Acrobot, as 1.) with an empty
+   numba cache directory and again with the cache it left (cold / warm).
+5. The quick-start work end to end: ``torchagent run acrobot`` with population 200, 50
+   generations, 5 scenarios, seed 0, in a fresh process with a warm cache (target <= 10 s).
+6. The cost model for a cluster: the per-chunk round trip of a worker (a chunk of one
+   genome on a one-step episode) and the per-episode cost of BipedalWalker, measured, and
+   the generation time they predict for population 200 and 2 000 on 1 to 64 workers.
+
+Usage: ``python benchmarks/scale.py [--parts 1 2 3 4 5 6] [--generations G]``. Results are
+printed and written to ``benchmarks/results/scale.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from torchagent import registry
+from torchagent.config import AgentConfig
+from torchagent.evaluation import EpisodicProblem
+from torchagent.evolution import Agent
+from torchagent.genome import Genome
+from torchagent.parallel import RayExecutor
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+LINES: list[str] = []
+
+
+def say(line: str = "") -> None:
+    print(line, flush=True)
+    LINES.append(line)
+
+
+def _acrobot(threads: int = 1) -> tuple[EpisodicProblem, AgentConfig]:
+    spec = registry.get("acrobot")
+    problem = spec.build({"progressive": False, "scenarios": 5})
+    assert isinstance(problem, EpisodicProblem)
+    problem.threads = threads
+    return problem, AgentConfig.from_dict({**spec.config, "population_size": 200})
+
+
+def _per_generation(agent: Agent, generations: int) -> tuple[float, list[float]]:
+    """Seconds per generation over ``generations`` generations, and the best fitnesses."""
+    start = time.perf_counter()
+    best = [float(agent.step()["fitness/best"]) for _ in range(generations)]
+    return (time.perf_counter() - start) / generations, best
+
+
+def ray_overhead(generations: int) -> None:
+    say("## 1. Ray overhead, Acrobot-v1, population 200, 5 scenarios (seconds per generation)")
+    problem, config = _acrobot()
+    plain = Agent(problem, config, seed=0)
+    plain.step()  # compile, warm
+    t_plain, best_plain = _per_generation(plain, generations)
+    problem, config = _acrobot()
+    with RayExecutor(1) as ex:
+        agent = Agent(problem, config, seed=0, executor=ex)
+        agent.step()
+        t_ray, best_ray = _per_generation(agent, generations)
+    assert best_ray == best_plain, "1 worker gave other fitnesses than in process"
+    say(
+        f"in process {t_plain:.3f} s; 1 Ray worker {t_ray:.3f} s; overhead "
+        f"{100 * (t_ray / t_plain - 1):+.1f} % (over {generations} warm generations)"
+    )
+
+
+def _box2d_state(name: str) -> tuple[EpisodicProblem, AgentConfig, list[Genome]]:
+    spec = registry.get(name)
+    problem = spec.build({})
+    assert isinstance(problem, EpisodicProblem)
+    config = AgentConfig.from_dict({**spec.config, "population_size": 200})
+    agent = Agent(problem, config, seed=0)
+    return problem, config, agent.ask()  # the initial population: what generation 1 plays
+
+
+def workers(names: list[str]) -> None:
+    say("## 2. Workers: the first generation's evaluation at population 200 (seconds)")
+    for name in names:
+        problem, config, genomes = _box2d_state(name)
+        rng_state: dict[str, Any] = {}
+        times, fitness = {}, {}
+        for n in (1, 2):
+            with RayExecutor(n) as ex:
+                problem.executor = ex
+                ex.play(problem, genomes[:n], [1])  # workers up, kernels compiled
+                rng = np.random.default_rng(0)
+                rng_state = {}
+                start = time.perf_counter()
+                ev = problem.evaluate(genomes, rng, rng_state)
+                times[n] = time.perf_counter() - start
+                fitness[n] = list(ev.fitness)
+            steps = ev.env_steps
+        assert fitness[1] == fitness[2], f"{name}: 2 workers gave other fitnesses than 1"
+        say(
+            f"{name}: 1 worker {times[1]:.1f} s, 2 workers {times[2]:.1f} s, speed-up "
+            f"{times[1] / times[2]:.2f}x ({steps} env steps, {steps / times[1]:.0f} steps/s "
+            "on 1 worker)"
+        )
+
+
+def threads(generations: int) -> None:
+    say("## 3. Threads, Acrobot-v1, population 200, 5 scenarios (seconds per generation)")
+    out = {}
+    for n in (1, 2):
+        problem, config = _acrobot(threads=n)
+        agent = Agent(problem, config, seed=0)
+        agent.step()
+        out[n] = _per_generation(agent, generations)
+    assert out[1][1] == out[2][1], "2 threads gave other fitnesses than 1"
+    say(
+        f"1 thread {out[1][0]:.3f} s, 2 threads {out[2][0]:.3f} s, speed-up "
+        f"{out[1][0] / out[2][0]:.2f}x (over {generations} generations)"
+    )
+
+
+FIRST_GENERATION = """
+import time
+from torchagent import registry
+from torchagent.config import AgentConfig
+from torchagent.evolution import Agent
+spec = registry.get("acrobot")
+problem = spec.build({"progressive": False, "scenarios": 5})
+agent = Agent(problem, AgentConfig.from_dict({**spec.config, "population_size": 200}), seed=0)
+start = time.perf_counter()
+agent.step()
+print(time.perf_counter() - start)
+"""
+
+
+def kernel_cache() -> None:
+    say("## 4. Kernel cache: Acrobot's first generation in a fresh process (seconds)")
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        run = [sys.executable, "-c", FIRST_GENERATION]
+        cold = float(
+            subprocess.run(run, env=env, capture_output=True, text=True, check=True).stdout.split()[
+                -1
+            ]
+        )
+        warm = float(
+            subprocess.run(run, env=env, capture_output=True, text=True, check=True).stdout.split()[
+                -1
+            ]
+        )
+        files = sum(1 for _ in Path(cache).rglob("*.nbi"))
+    say(
+        f"cold cache {cold:.2f} s, warm cache {warm:.2f} s ({files} cached kernels); "
+        f"saved {cold - warm:.2f} s"
+    )
+
+
+def quick_start() -> None:
+    say("## 5. The quick-start work end to end (fresh process, warm kernel cache)")
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [
+            sys.executable,
+            "-m",
+            "torchagent.cli",
+            "run",
+            "acrobot",
+            "--quiet",
+            "--pop-size",
+            "200",
+            "--generations",
+            "50",
+            "--scenarios",
+            "5",
+            "--full-evaluation",
+            "--seed",
+            "0",
+        ]
+        subprocess.run(
+            [*cmd, "--generations", "1", "--run-dir", f"{tmp}/warm"],
+            check=True,
+            capture_output=True,
+        )  # fills the kernel cache
+        start = time.perf_counter()
+        out = subprocess.run(
+            [*cmd, "--run-dir", f"{tmp}/run"], check=True, capture_output=True, text=True
+        )
+        seconds = time.perf_counter() - start
+    say(
+        f"torchagent run acrobot (population 200, 50 generations, 5 scenarios): "
+        f"{seconds:.1f} s end to end; {out.stdout.strip().splitlines()[-1]}"
+    )
+
+
+def cost_model() -> None:
+    say("## 6. Cost model for a cluster (BipedalWalker-v3)")
+    problem, _, genomes = _box2d_state("bipedal_walker")
+    short = registry.get("cartpole").build({})
+    assert isinstance(short, EpisodicProblem)
+    short.max_steps = 1  # a one-step episode: the chunk costs its round trip
+    one = Agent(short, AgentConfig(population_size=10), seed=0).ask()[:1]
+    reps = 20
+    with RayExecutor(1, chunks_per_worker=1) as ex:
+        ex.play(short, one, [1])
+        start = time.perf_counter()
+        for _ in range(reps):
+            ex.play(short, one, [1])
+        per_chunk = (time.perf_counter() - start) / reps
+    sample = genomes[:40]
+    start = time.perf_counter()
+    out = problem.play_chunk(sample, [7])
+    seconds = time.perf_counter() - start
+    per_step = seconds / out.env_steps
+    mean_steps = out.env_steps / len(sample)
+    say(
+        f"per-chunk round trip {1e3 * per_chunk:.1f} ms (1 genome, 1 step, 1 worker); "
+        f"BipedalWalker {1e6 * per_step:.0f} us per env step in process, "
+        f"{mean_steps:.0f} steps per episode for an initial genome"
+    )
+    say(
+        "model: one evaluation round of G genomes, each one episode of L steps, on W "
+        "workers with c = 1 chunk each: T(W) = G L s / W + c r, with s the per-step cost "
+        "and r the per-chunk round trip measured above (the driver's packing, about 25 us "
+        "a genome, and Box2D's spread of episode lengths left out)"
+    )
+    say("")
+    say("| population | episode length | 1 worker | 8 | 16 | 32 | 64 |")
+    say("|---|---|---|---|---|---|---|")
+    for pop in (200, 2000):
+        for steps in (int(mean_steps), 1600):
+            row = []
+            for w in (1, 8, 16, 32, 64):
+                chunks_per_worker = 1
+                work = pop * steps * per_step / w
+                row.append(f"{work + chunks_per_worker * per_chunk:.1f} s")
+            say(f"| {pop} | {steps} steps | " + " | ".join(row) + " |")
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--parts", nargs="+", type=int, default=[1, 2, 3, 4, 5, 6])
+    parser.add_argument("--generations", type=int, default=5)
+    parser.add_argument("--box2d", nargs="+", default=["lunar_lander", "bipedal_walker"])
+    args = parser.parse_args(argv)
+    say(f"# Scale-out figures ({time.strftime('%Y-%m-%d')}, {os.cpu_count()} CPUs)")
+    parts = {
+        1: lambda: ray_overhead(args.generations),
+        2: lambda: workers(args.box2d),
+        3: lambda: threads(args.generations),
+        4: kernel_cache,
+        5: quick_start,
+        6: cost_model,
+    }
+    for p in args.parts:
+        say()
+        parts[p]()
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "scale.md").write_text("\n".join(LINES) + "\n")
+
+
+if __name__ == "__main__":
+    main()
