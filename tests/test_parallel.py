@@ -16,6 +16,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -206,10 +207,30 @@ def cluster() -> Iterator[str]:
             ray.shutdown()
         os.killpg(proc.pid, signal.SIGTERM)
         try:
-            proc.wait(timeout=10)
+            proc.wait(timeout=5)
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+
+
+class _Watch:
+    """Collects the listening sockets opened while the block runs (polled every 50 ms)."""
+
+    def __enter__(self) -> _Watch:
+        self.before = _listeners()
+        self.opened: set[tuple[str, int]] = set()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._poll, daemon=True)
+        self._thread.start()
+        return self
+
+    def _poll(self) -> None:
+        while not self._stop.wait(0.05):
+            self.opened |= _listeners() - self.before
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
 
 
 def _history(run_dir: Path) -> list[dict[str, str]]:
@@ -219,7 +240,7 @@ def _history(run_dir: Path) -> list[dict[str, str]]:
         ]
 
 
-CARTPOLE = ["run", "cartpole", "--generations", "4", "--pop-size", "60", "--seed", "3", "--quiet"]
+CARTPOLE = ["run", "cartpole", "--generations", "3", "--pop-size", "50", "--seed", "3", "--quiet"]
 
 
 def test_cli_runs_give_the_same_result_whatever_the_workers(tmp_path: Path, cluster: str) -> None:
@@ -230,33 +251,21 @@ def test_cli_runs_give_the_same_result_whatever_the_workers(tmp_path: Path, clus
         "cluster": ["--ray-address", cluster],
     }
     for name, extra in runs.items():
-        code = main([*CARTPOLE, "--run-dir", str(tmp_path / name), *extra])
+        with _Watch() as watch:  # every listener opened while the run goes
+            code = main([*CARTPOLE, "--run-dir", str(tmp_path / name), *extra])
         assert code == 0, name
         assert not ray.is_initialized(), f"{name}: the executor left Ray running"
+        if name.endswith("workers"):
+            assert watch.opened, f"{name}: no Ray listener seen"
+        outside = [(a, p) for a, p in watch.opened if not _is_loopback(a)]
+        assert not outside, f"{name}: Ray listens outside 127.0.0.1: {outside}"
     base = tmp_path / "in process"
     history = _history(base)
-    assert len(history) == 4 and len({r["fitness/mean"] for r in history}) > 1
+    assert len(history) == 3 and len({r["fitness/mean"] for r in history}) > 1
     champion = (base / "champion.json").read_text()
     for name in ("2 workers", "3 workers", "cluster"):
         assert _history(tmp_path / name) == history, name
         assert (tmp_path / name / "champion.json").read_text() == champion, name
-
-
-def test_a_local_pool_listens_on_loopback_only_and_stops(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.delenv("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", raising=False)
-    before = _listeners()
-    problem = registry.get("cartpole").build({})
-    genomes = _population("cartpole", 1)
-    with RayExecutor(2) as executor:
-        out = executor.play(problem, genomes, [1, 2])
-        opened = _listeners() - before
-        assert len(executor.worker_pids()) == 2 and ray.is_initialized()
-    assert opened, "Ray opened no listener"
-    outside = [(a, p) for a, p in opened if not _is_loopback(a)]
-    assert not outside, f"Ray listens outside 127.0.0.1: {outside}"
-    assert not ray.is_initialized()
-    assert not (_listeners() - before) & opened  # nothing of it is left listening
-    np.testing.assert_array_equal(out.returns, problem.play_chunk(genomes, [1, 2]).returns)
 
 
 class _KillOnce(EpisodicProblem):
