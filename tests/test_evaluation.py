@@ -441,3 +441,103 @@ def test_uncompiled_bookkeeping_gives_the_same_rollout(monkeypatch: pytest.Monke
     np.testing.assert_array_equal(plain.returns, compiled.returns)
     np.testing.assert_array_equal(plain.steps, compiled.steps)
     assert plain.returns[0] == 10.0 and np.isinf(plain.returns[1:]).all()
+
+
+# ---------------------------------------------------------------------- threads
+def record_variants(monkeypatch: pytest.MonkeyPatch) -> list[tuple[str, bool]]:
+    """Records, call by call, which variant (parallel or not) of the population net's kernel
+    and of a classic-control step a rollout runs."""
+    from problems.classic_control import _physics
+    from torchagent.nn import _numba_kernels as kernels
+
+    calls: list[tuple[str, bool]] = []
+    for key, compiled_kernel in list(kernels._KERNELS.items()):
+
+        def net_kernel(*args: Any, _k: Any = compiled_kernel, _par: bool = key[1]) -> None:
+            calls.append(("net", _par))
+            _k(*args)
+
+        monkeypatch.setitem(kernels._KERNELS, key, net_kernel)
+    compiled = _physics.jit
+
+    def env_loop(fn: Any, parallel: bool = False) -> Any:
+        calls.append(("env", parallel))
+        return compiled(fn, parallel=parallel)
+
+    monkeypatch.setattr(_physics, "jit", env_loop)
+    return calls
+
+
+@pytest.mark.parametrize("env_id", classic_control.KNOWN_ENV_IDS)
+def test_two_threads_give_every_return_bit_for_bit(
+    env_id: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Every row's return and step count on one thread and on two, every step on two
+    (PARALLEL_ROWS lowered to 1), with compaction; and the progressive evaluation's
+    fitnesses."""
+    import importlib
+
+    from torchagent._jit import max_threads
+
+    rollout_module = importlib.import_module("torchagent.evaluation.rollout")
+    monkeypatch.setattr(rollout_module, "PARALLEL_ROWS", 1)
+    two = min(2, max_threads())
+    probe = make_problem(env_id)
+    genomes = population(30, probe.n_inputs, probe.n_outputs, seed=3)
+    calls = record_variants(monkeypatch)
+    played, fitness, variants = {}, {}, {}
+    for threads in (1, two):
+        calls.clear()
+        problem = make_problem(env_id, scenarios=3, threads=threads)
+        seeds = problem.scenario_seeds(np.random.default_rng(1), {})
+        played[threads] = problem._play(genomes, seeds)
+        variants[threads] = set(calls)
+        fitness[threads] = problem.evaluate(genomes, np.random.default_rng(1), {}).fitness
+    np.testing.assert_array_equal(played[two].returns, played[1].returns)
+    np.testing.assert_array_equal(played[two].steps, played[1].steps)
+    assert fitness[two] == fitness[1]
+    assert variants[1] <= {("net", False), ("env", False)}
+    if two > 1:  # the parallel kernels did run
+        compiled_env = env_id in ("Acrobot-v1", "CartPole-v1")
+        assert variants[two] == {("net", True)} | ({("env", True)} if compiled_env else set())
+    if env_id == "CartPole-v1":  # episodes of several lengths: compaction did run
+        assert len(set(played[1].steps.tolist())) > 1
+
+
+def test_the_default_threads_switch_to_one_below_parallel_rows(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The default (every core): a batch above PARALLEL_ROWS rows starts on several
+    threads and goes on serially once compaction leaves fewer rows (CartPole's episodes
+    of random genomes end at many lengths); the returns are those of one thread."""
+    env_id = "CartPole-v1"
+    from torchagent._jit import max_threads
+    from torchagent.evaluation.rollout import PARALLEL_ROWS
+
+    probe = make_problem(env_id)
+    genomes = population(60, probe.n_inputs, probe.n_outputs, seed=5)
+    assert PARALLEL_ROWS <= 60 * 3
+    calls = record_variants(monkeypatch)
+    serial = make_problem(env_id, scenarios=3, threads=1)
+    seeds = serial.scenario_seeds(np.random.default_rng(2), {})
+    expected = serial._play(genomes, seeds)
+    calls.clear()
+    default = make_problem(env_id, scenarios=3)
+    assert default.threads is None
+    got = default._play(genomes, seeds)
+    np.testing.assert_array_equal(got.returns, expected.returns)
+    np.testing.assert_array_equal(got.steps, expected.steps)
+    nets = [parallel for what, parallel in calls if what == "net"]
+    if max_threads() > 1:
+        assert nets[0] and not nets[-1]  # several threads first, one at the end
+    assert ("env", False) in calls
+
+
+def test_bad_threads_are_refused_by_the_rollout() -> None:
+    from torchagent._jit import max_threads
+
+    genomes = population(2, 4, 2)
+    for threads, match in ((0, "threads must be an int >= 1"), (max_threads() + 1, "exceeds")):
+        problem = make_problem("CartPole-v1", threads=threads)
+        with pytest.raises(ValueError, match=match):
+            problem.evaluate(genomes, np.random.default_rng(0), {})

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from typing import Any, Literal
 
@@ -10,6 +11,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
+from torchagent._jit import max_threads
 from torchagent.evaluation.progressive import passes, progressive_fitness
 from torchagent.evaluation.rollout import Rollout, rollout
 from torchagent.evaluation.spaces import ActionMap, ObservationScaler
@@ -58,7 +60,14 @@ class EpisodicProblem:
             of 0.8 that torchagent used before); >= 1.
         progress_reference: ``"previous_best"`` (Eq. 13) or ``"running_best"`` (see
             above).
-        backend, dtype, threads: the PopulationNet settings (``"auto"``: numba on CPU).
+        backend, dtype: the PopulationNet settings (``"auto"``: numba on CPU).
+        threads: the most threads a rollout's compiled loops use, the network's kernel and
+            the environment's steps alike (:func:`rollout`; a batch of fewer than
+            :data:`~torchagent.evaluation.rollout.PARALLEL_ROWS` rows runs on one). None:
+            every core this process may run on (``os.sched_getaffinity``, at most numba's
+            ``NUMBA_NUM_THREADS``); 1 runs serially and never starts numba's thread pool
+            (the choice for one process per core, as the Ray workers are). The fitnesses
+            are the same for any number.
         device: where the networks run (None: the CPU); a CUDA device uses the torch
             backend, the environments stay where they are (numpy on the CPU).
         max_steps: a cap on episode length (None: the env's own time limit).
@@ -89,7 +98,7 @@ class EpisodicProblem:
         progress_reference: str = "running_best",
         backend: Literal["auto", "torch", "numba"] = "auto",
         dtype: torch.dtype = torch.float32,
-        threads: int | None = 1,
+        threads: int | None = None,
         device: torch.device | str | None = None,
         max_steps: int | None = None,
         name: str = "episodic",
@@ -169,14 +178,20 @@ class EpisodicProblem:
         """Every genome on every seed: rows genome-major, ``len(seeds)`` rows per genome."""
         e = len(seeds)
         on_cpu = self.device is None or self.device.type == "cpu"
-        net = PopulationNet(
+        net = PopulationNet(  # threads=None: the numba kernel follows the rollout's threads
             genomes,
             e,
             backend=self.backend if on_cpu else "torch",
             dtype=self.dtype,
             device=self.device,
-            threads=self.threads if on_cpu and self.backend != "torch" else None,
         )
+        threads = self.threads
+        if threads is None:
+            if hasattr(os, "sched_getaffinity"):  # the cores this process may run on
+                cores = len(os.sched_getaffinity(0))
+            else:
+                cores = os.cpu_count() or 1
+            threads = min(cores, max_threads())
         env = self.make_env(len(genomes) * e)
         try:
             return rollout(
@@ -188,6 +203,7 @@ class EpisodicProblem:
                 self.max_steps,
                 self.name,
                 self.compact,
+                threads,
             )
         finally:
             close = getattr(env, "close", None)

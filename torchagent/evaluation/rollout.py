@@ -9,17 +9,25 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
+from contextlib import nullcontext
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from torchagent._jit import jit
+from torchagent._jit import jit, max_threads, thread_count
 from torchagent.evaluation.spaces import ActionMap, ObservationScaler
 from torchagent.nn.population import PopulationNet
 from torchagent.problem import BatchedEnv
 
 logger = logging.getLogger("torchagent.evaluation")
+
+_AS_IT_IS = nullcontext()
+
+PARALLEL_ROWS = 128
+"""Steps of fewer rows than this run on one thread whatever a rollout's ``threads``: below
+it numba's thread pool costs more per step than splitting the rows saves (measured on
+Acrobot and CartPole, ``benchmarks/README.md``)."""
 
 
 @dataclass
@@ -48,6 +56,7 @@ def rollout(
     max_steps: int | None = None,
     name: str = "env",
     compact: bool = True,
+    threads: int = 1,
 ) -> Rollout:
     """Play one episode on every row: row ``b`` is genome ``b // E`` of ``net`` on copy
     ``b`` of ``env``, reset with ``seeds[b]``.
@@ -67,13 +76,28 @@ def rollout(
     dropped copies, whose episodes have ended). The returns and step counts are the same
     either way; only the work done for rows whose episode is over is saved.
 
+    Threads (``threads``): the steps run inside a
+    :class:`~torchagent._jit.thread_count` block of ``threads`` threads, which the compiled
+    loops that have a parallel variant follow: the net's kernel when the net was built
+    with ``threads=None``, the classic-control steps. Steps of fewer than
+    :data:`PARALLEL_ROWS` rows run on one thread. Each row's arithmetic is the same on any
+    number of threads, so are the returns; 1 runs everything serially and never starts
+    numba's thread pool.
+
     Raises:
-        ValueError: the sizes of ``net``, ``env`` and ``seeds`` disagree.
+        ValueError: the sizes of ``net``, ``env`` and ``seeds`` disagree, or ``threads``
+            is not between 1 and numba's maximum.
     """
     b = net.batch_size
     if env.num_envs != b or len(seeds) != b:
         raise ValueError(
             f"the net has {b} rows, the env {env.num_envs} copies and {len(seeds)} seeds"
+        )
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise ValueError(f"threads must be an int >= 1, got {threads!r}")
+    if threads > max_threads():
+        raise ValueError(
+            f"threads={threads} exceeds numba's maximum of {max_threads()} (NUMBA_NUM_THREADS)"
         )
     n_gen, e = net.n_genomes, net.envs_per_genome
     can_keep = compact and callable(getattr(env, "keep", None))
@@ -89,8 +113,9 @@ def rollout(
     last: np.ndarray | None = None  # the last actions of every held row
     ended = False  # whether some episode ended at the last step (compaction looks then)
     account = jit(_account)  # compiled: one call, not a dozen numpy ops
+    serial = thread_count(1)
     t = 0
-    with torch.no_grad():
+    with torch.no_grad(), thread_count(threads):
         while True:
             if not np.isfinite(obs).all():  # rare: the row-wise check only then
                 bad = np.zeros(b, dtype=bool)
@@ -116,15 +141,17 @@ def rollout(
                         assert last is not None
                         last = np.array(last, copy=True)
             x = obs if pos is None else obs[pos]
-            y = net(observations(x), genomes=None if genomes.size == n_gen else genomes)
-            act = actions(y)
-            if pos is None:
-                last = act
-            else:
-                assert last is not None
-                last[pos] = act
-                act = last
-            obs, reward, terminated, truncated = env.step(act)
+            # Rows change only at a compaction; the step runs serially below PARALLEL_ROWS.
+            with serial if genomes.size * e < PARALLEL_ROWS else _AS_IT_IS:
+                y = net(observations(x), genomes=None if genomes.size == n_gen else genomes)
+                act = actions(y)
+                if pos is None:
+                    last = act
+                else:
+                    assert last is not None
+                    last[pos] = act
+                    act = last
+                obs, reward, terminated, truncated = env.step(act)
             obs = np.asarray(obs, dtype=np.float64)
             reward = np.asarray(reward, dtype=np.float64)
             done = (np.asarray(terminated, np.bool_), np.asarray(truncated, np.bool_))
