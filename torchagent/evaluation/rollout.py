@@ -101,7 +101,8 @@ def rollout(
         )
     n_gen, e = net.n_genomes, net.envs_per_genome
     can_keep = compact and callable(getattr(env, "keep", None))
-    obs = np.asarray(env.reset(seed=list(seeds)), dtype=np.float64)
+    # The env's own dtype: ``observations`` maps them to float64 (exactly), as the net takes.
+    obs = np.asarray(env.reset(seed=list(seeds)))
     net.reset_state()
     returns = np.zeros(b)
     steps = np.zeros(b, dtype=np.int64)
@@ -111,7 +112,10 @@ def rollout(
     held = np.arange(b)  # the rows the env holds, in its order (obs, rewards, flags)
     pos: np.ndarray | None = None  # where the net's rows sit in ``held``; None: all of them
     last: np.ndarray | None = None  # the last actions of every held row
-    ended = False  # whether some episode ended at the last step (compaction looks then)
+    # Each genome's live rows and how many genomes have one, kept by the bookkeeping: the
+    # compaction test is then one comparison a step, not a reduction over every row.
+    live_rows = np.full(n_gen, e, dtype=np.int64)
+    n_live = n_gen
     account = jit(_account)  # compiled: one call, not a dozen numpy ops
     serial = thread_count(1)
     t = 0
@@ -123,23 +127,21 @@ def rollout(
                 bad &= alive
                 if bad.any():
                     _fail(bad, failed, alive, returns, seeds, name, t, "observation")
-                    ended = True
+                    n_live = _count_live(alive, live_rows)
                 obs = np.where(np.isfinite(obs), obs, 0.0)  # keep NaN out of the net
-            if not alive.any() or (max_steps is not None and t >= max_steps):
+            if n_live == 0 or (max_steps is not None and t >= max_steps):
                 break
-            if compact and ended:
-                live = np.flatnonzero(alive.reshape(n_gen, e).any(axis=1))
-                if 4 * live.size <= 3 * genomes.size:
-                    genomes = live
-                    rows = (genomes[:, None] * e + np.arange(e)).ravel()
-                    at = np.searchsorted(held, rows)
-                    if can_keep:
-                        env.keep(at)  # type: ignore[attr-defined]
-                        obs, held, pos = obs[at], rows, None
-                    else:
-                        pos = at
-                        assert last is not None
-                        last = np.array(last, copy=True)
+            if compact and 4 * n_live <= 3 * genomes.size:
+                genomes = np.flatnonzero(live_rows)
+                rows = (genomes[:, None] * e + np.arange(e)).ravel()
+                at = np.searchsorted(held, rows)
+                if can_keep:
+                    env.keep(at)  # type: ignore[attr-defined]
+                    obs, held, pos = obs[at], rows, None
+                else:
+                    pos = at
+                    assert last is not None
+                    last = np.array(last, copy=True)
             x = obs if pos is None else obs[pos]
             # Rows change only at a compaction; the step runs serially below PARALLEL_ROWS.
             with serial if genomes.size * e < PARALLEL_ROWS else _AS_IT_IS:
@@ -152,16 +154,17 @@ def rollout(
                     last[pos] = act
                     act = last
                 obs, reward, terminated, truncated = env.step(act)
-            obs = np.asarray(obs, dtype=np.float64)
+            obs = np.asarray(obs)
             reward = np.asarray(reward, dtype=np.float64)
             done = (np.asarray(terminated, np.bool_), np.asarray(truncated, np.bool_))
-            ended, bad_reward = account(held, alive, steps, returns, reward, *done)
+            dead, bad_reward = account(held, alive, steps, returns, reward, *done, live_rows, e)
+            n_live -= dead
             if bad_reward:  # rare: the step that gave it counts, its return is lost
                 bad = np.zeros(b, dtype=bool)
                 bad[held] = ~np.isfinite(reward)
                 bad &= alive
                 _fail(bad, failed, alive, returns, seeds, name, t, "reward")
-                ended = True
+                n_live = _count_live(alive, live_rows)
             t += 1
     returns[failed] = -np.inf
     return Rollout(returns, steps)
@@ -175,15 +178,19 @@ def _account(
     reward: np.ndarray,
     terminated: np.ndarray,
     truncated: np.ndarray,
-) -> tuple[bool, bool]:
+    live_rows: np.ndarray,
+    envs: int,
+) -> tuple[int, bool]:
     """One step's bookkeeping, in place: for each live row ``held[j]``, count the step, add
-    ``reward[j]`` and end the row if the step terminated or truncated it. A non-finite
-    reward is neither added nor ends the row: the caller fails it (:func:`_fail`).
+    ``reward[j]`` and end the row if the step terminated or truncated it, taking it from
+    its genome's ``live_rows`` (row ``r`` is genome ``r // envs``'s). A non-finite reward
+    is neither added nor ends the row: the caller fails it (:func:`_fail`).
 
     Returns:
-        (whether some row ended, whether some live row got a non-finite reward).
+        (how many genomes lost their last live row, whether some live row got a
+        non-finite reward).
     """
-    ended = False
+    dead = 0
     bad = False
     for j in range(held.shape[0]):
         r = held[j]
@@ -197,8 +204,18 @@ def _account(
         returns[r] += x
         if terminated[j] or truncated[j]:
             alive[r] = False
-            ended = True
-    return ended, bad
+            g = r // envs
+            live_rows[g] -= 1
+            if live_rows[g] == 0:
+                dead += 1
+    return dead, bad
+
+
+def _count_live(alive: np.ndarray, live_rows: np.ndarray) -> int:
+    """``live_rows`` counted again from ``alive`` (after rows failed), in place; returns how
+    many genomes have a live row."""
+    live_rows[:] = alive.reshape(live_rows.size, -1).sum(axis=1)
+    return int(np.count_nonzero(live_rows))
 
 
 def _fail(

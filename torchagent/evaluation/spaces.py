@@ -51,7 +51,8 @@ class ActionMap:
     def __call__(self, y: np.ndarray) -> np.ndarray:
         """Actions for outputs ``y`` of shape ``(B, n_outputs)``."""
         if self.kind == "discrete":
-            return (np.argmax(y, axis=1) + self.start).astype(np.int64)
+            a = y.argmax(axis=1).astype(np.int64, copy=False)
+            return a + self.start if self.start else a
         return (self.offset + y * self.scale).astype(self.dtype)
 
 

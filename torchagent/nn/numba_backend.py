@@ -62,6 +62,8 @@ class NumbaBackend:
         self._lanes = (
             1 if envs_per_genome == 1 else -(-envs_per_genome // kernels.LANES) * kernels.LANES
         )
+        p = program
+        self._structure = (p.node_ptr, p.node_slot, p.node_act, p.node_mem, p.edge_ptr, p.edge_src)
         self._alloc_state(np.dtype(np.float32 if dtype == torch.float32 else np.float64))
 
     def _alloc_state(self, dtype: np.dtype) -> None:
@@ -71,6 +73,11 @@ class NumbaBackend:
         self._np_u1 = np.zeros((p.node_slot.size, *tail), dtype)
         self._np_u2 = np.zeros((p.node_slot.size, *tail), dtype)
         self._np_fresh = np.ones((p.n_genomes, *tail), np.uint8)
+        # The kernel's arguments that stay put from call to call (Python work is most of a
+        # step's cost at a few hundred rows): the state, then the structure.
+        self._fixed = (self._np_vals, self._np_u1, self._np_u2, self._np_fresh, *self._structure)
+        t = dtype.type
+        self._consts = (t(0.0), t(1.0), t(2.0), t(SIGMOID_SCALE[Activation.MOD_SIGMOID]))
 
     def reset(self, mask: Any = None) -> None:
         """Start new episodes on every row, or on the rows where ``mask`` (a checked
@@ -121,11 +128,6 @@ class NumbaBackend:
         x = np.ascontiguousarray(obs, dtype=dt)
         out = np.empty((x.shape[0], self.n_outputs), dt)
         genomes = self._all if active is None else active
-        p = self._program
-        t = dt.type
-        structure = (p.node_ptr, p.node_slot, p.node_act, p.node_mem, p.edge_ptr, p.edge_src)
-        state = (self._np_vals, self._np_u1, self._np_u2, self._np_fresh)
-        consts = (t(0.0), t(1.0), t(2.0), t(SIGMOID_SCALE[Activation.MOD_SIGMOID]))
         lanes = self._lanes > 1
         threads = self.threads
         if threads is None:  # the enclosing thread_count block's, else numba's count
@@ -136,7 +138,7 @@ class NumbaBackend:
         kernel = kernels.kernel(lanes=lanes, parallel=parallel)
         extra = (self.envs_per_genome,) if lanes else ()
         with kernels.thread_count(threads):
-            kernel(x, out, *state, *structure, weight, genomes, *extra, *consts)
+            kernel(x, out, *self._fixed, weight, genomes, *extra, *self._consts)
         if active is None:
             self._np_fresh[:] = 0
         else:

@@ -35,6 +35,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from torchagent._jit import jit
 from torchagent.genome import Activation, EdgeGene, Genome, NodeGene
 from torchagent.nn.program import build_program
 from torchagent.nn.torch_backend import TorchBackend
@@ -257,7 +258,8 @@ class PopulationNet(nn.Module):
                 f"genomes must be a 1-D array of genome indices, got shape {g.shape} of {g.dtype}"
             )
         g = g.astype(np.int64, copy=False)
-        if g.size and (g[0] < 0 or g[-1] >= self.n_genomes or not (g[1:] > g[:-1]).all()):
+        # Compiled: a rollout checks its genomes at every step once it has dropped some.
+        if not jit(_increasing_below)(g, self.n_genomes):
             raise ValueError(
                 f"genomes must be strictly increasing indices in 0..{self.n_genomes - 1}, "
                 f"got {g[:10].tolist()}{' ...' if g.size > 10 else ''}"
@@ -317,3 +319,13 @@ def warm_up_numba(
     net = PopulationNet([genome], envs_per_genome, backend="numba", dtype=dtype, threads=threads)
     net(np.zeros((envs_per_genome, 1)))
     return time.perf_counter() - start
+
+
+def _increasing_below(g: np.ndarray, n: int) -> bool:
+    """Whether ``g`` is strictly increasing, from 0 or more, and below ``n``."""
+    previous = -1
+    for i in range(g.shape[0]):
+        if g[i] <= previous:
+            return False
+        previous = g[i]
+    return previous < n
