@@ -31,7 +31,7 @@ PAPER_SETTINGS: dict[str, Any] = {
     "progress_reference": "previous_best",
 }
 """The paper's: Eq. 13 as it writes it, on 5 scenarios."""
-RUN_OPTIONS = ("device",)
+RUN_OPTIONS = ("device", "threads")
 
 
 def _xor() -> Problem:

@@ -131,6 +131,11 @@ def test_cli_refuses_bad_worker_counts(capsys: pytest.CaptureFixture[str], tmp_p
     code = main(["run", "xor", "--workers", "2", "--run-dir", str(tmp_path / "x")])
     assert code == 2 and "cannot be evaluated on workers" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+    code = main(["run", "cartpole", "--threads", "0", "--run-dir", str(tmp_path / "t")])
+    assert code == 2 and "threads must be an integer >= 1 or None" in capsys.readouterr().err
+    code = main(["run", "xor", "--threads", "2", "--run-dir", str(tmp_path / "t")])
+    assert code == 2 and "problem 'xor' takes no option threads" in capsys.readouterr().err
+    assert not (tmp_path / "t").exists()
 
 
 # ------------------------------------------------------------------- a real cluster

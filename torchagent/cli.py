@@ -184,10 +184,13 @@ def _load_spec(name: str) -> ProblemSpec:
 
 
 def _make_problem(
-    spec: ProblemSpec, settings: Mapping[str, Any], device: str | None = None
+    spec: ProblemSpec,
+    settings: Mapping[str, Any],
+    device: str | None = None,
+    threads: int | None = None,
 ) -> Problem:
     try:
-        return spec.build(settings, device=device)
+        return spec.build(settings, device=device, threads=threads)
     except (ValueError, RuntimeError) as err:  # torch.device raises RuntimeError
         raise CLIError(f"cannot set up {spec.name}: {err}") from None
 
@@ -326,7 +329,7 @@ def cmd_run(args: argparse.Namespace) -> None:
             f"'torchagent resume {root}' or choose another --run-dir"
         )
     run_settings = {"problem": spec.name, "seed": args.seed, "preset": args.preset}
-    problem = _make_problem(spec, settings, args.device)
+    problem = _make_problem(spec, settings, args.device, args.threads)
     if hasattr(problem, "progress") and "Box2D" in _env_entry_point(spec):
         problem.progress = not args.quiet  # long evaluations: a bar over the rounds
     executor = _executor(args)
@@ -394,7 +397,8 @@ def cmd_resume(args: argparse.Namespace) -> None:
     run = _read_run(root)
     executor = _executor(args)
     try:
-        agent = Agent.resume(root / "checkpoints" / "latest.pt", run.problem(), executor=executor)
+        problem = _make_problem(run.spec, run.settings, threads=args.threads)
+        agent = Agent.resume(root / "checkpoints" / "latest.pt", problem, executor=executor)
     except (FileNotFoundError, ValueError) as err:
         raise CLIError(str(err)) from None
     target = args.generations or agent.state.config.generations
@@ -639,6 +643,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_worker_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--threads",
+        type=int,
+        metavar="N",
+        help="threads of the compiled rollout loops in this process (default: every core; "
+        "the results are the same for any count)",
+    )
     parser.add_argument(
         "--workers",
         type=int,

@@ -141,6 +141,12 @@ class EpisodicProblem:
         self.compact = compact
         self.backend = backend
         self.dtype = dtype
+        if threads is not None and (
+            isinstance(threads, bool) or not isinstance(threads, int) or threads < 1
+        ):
+            raise ValueError(
+                f"threads must be an integer >= 1 or None (every core), got {threads!r}"
+            )
         self.threads = threads
         self.device = None if device is None else torch.device(device)
         if self.device is not None and self.device.type != "cpu" and backend == "numba":
