@@ -17,7 +17,8 @@
    the generation time they predict for population 200 and 2 000 on 1 to 64 workers.
 
 Usage: ``python benchmarks/scale.py [--parts 1 2 3 4 5 6] [--generations G]``. Results are
-printed and written to ``benchmarks/results/scale.md``.
+printed and written to ``benchmarks/results/scale/partN.md``; ``benchmarks/results/scale.md``
+puts the latest of every part together.
 """
 
 from __future__ import annotations
@@ -29,7 +30,6 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -92,28 +92,33 @@ def _box2d_state(name: str) -> tuple[EpisodicProblem, AgentConfig, list[Genome]]
     return problem, config, agent.ask()  # the initial population: what generation 1 plays
 
 
+REPEATS = {"lunar_lander": 3, "bipedal_walker": 1}
+"""Timings per worker count (the best is kept): the first LunarLander generation is a few
+seconds, where this shared machine's noise is tens of percent; BipedalWalker's is a minute."""
+
+
 def workers(names: list[str]) -> None:
     say("## 2. Workers: the first generation's evaluation at population 200 (seconds)")
     for name in names:
         problem, config, genomes = _box2d_state(name)
-        rng_state: dict[str, Any] = {}
-        times, fitness = {}, {}
+        times: dict[int, float] = {}
+        fitness: dict[int, list[float]] = {}
+        steps = 0
         for n in (1, 2):
             with RayExecutor(n) as ex:
                 problem.executor = ex
                 ex.play(problem, genomes[:n], [1])  # workers up, kernels compiled
-                rng = np.random.default_rng(0)
-                rng_state = {}
-                start = time.perf_counter()
-                ev = problem.evaluate(genomes, rng, rng_state)
-                times[n] = time.perf_counter() - start
-                fitness[n] = list(ev.fitness)
-            steps = ev.env_steps
+                for _ in range(REPEATS.get(name, 1)):
+                    start = time.perf_counter()
+                    ev = problem.evaluate(genomes, np.random.default_rng(0), {})
+                    times[n] = min(times.get(n, np.inf), time.perf_counter() - start)
+                    fitness[n] = list(ev.fitness)
+                    steps = ev.env_steps
         assert fitness[1] == fitness[2], f"{name}: 2 workers gave other fitnesses than 1"
         say(
             f"{name}: 1 worker {times[1]:.1f} s, 2 workers {times[2]:.1f} s, speed-up "
             f"{times[1] / times[2]:.2f}x ({steps} env steps, {steps / times[1]:.0f} steps/s "
-            "on 1 worker)"
+            f"on 1 worker; best of {REPEATS.get(name, 1)})"
         )
 
 
@@ -250,7 +255,7 @@ def cost_model() -> None:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--parts", nargs="+", type=int, default=[1, 2, 3, 4, 5, 6])
+    parser.add_argument("--parts", nargs="*", type=int, default=[1, 2, 3, 4, 5, 6])
     parser.add_argument("--generations", type=int, default=5)
     parser.add_argument("--box2d", nargs="+", default=["lunar_lander", "bipedal_walker"])
     args = parser.parse_args(argv)
@@ -263,11 +268,18 @@ def main(argv: list[str] | None = None) -> None:
         5: quick_start,
         6: cost_model,
     }
+    folder = RESULTS / "scale"
+    folder.mkdir(parents=True, exist_ok=True)
     for p in args.parts:
         say()
+        start = len(LINES)
         parts[p]()
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "scale.md").write_text("\n".join(LINES) + "\n")
+        name = f"part{p}" + ("-" + "-".join(args.box2d) if p == 2 else "")
+        (folder / f"{name}.md").write_text("\n".join(LINES[start:]) + "\n")
+    # scale.md: the latest figures of every part, whichever run measured them.
+    head = f"# Scale-out figures (2 CPUs; each part as last measured, {time.strftime('%Y-%m-%d')})"
+    body = [f.read_text() for f in sorted(folder.glob("part*.md"))]
+    (RESULTS / "scale.md").write_text("\n".join([head, "", *body]))
 
 
 if __name__ == "__main__":
