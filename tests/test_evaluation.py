@@ -537,7 +537,9 @@ def test_bad_threads_are_refused_by_the_rollout() -> None:
     from torchagent._jit import max_threads
 
     genomes = population(2, 4, 2)
-    for threads, match in ((0, "threads must be an int >= 1"), (max_threads() + 1, "exceeds")):
-        problem = make_problem("CartPole-v1", threads=threads)
-        with pytest.raises(ValueError, match=match):
-            problem.evaluate(genomes, np.random.default_rng(0), {})
+    for threads in (0, -1, 1.5, True):  # refused when the problem is built
+        with pytest.raises(ValueError, match="threads must be an integer >= 1 or None"):
+            make_problem("CartPole-v1", threads=threads)
+    problem = make_problem("CartPole-v1", threads=max_threads() + 1)  # numba's limit: later
+    with pytest.raises(ValueError, match="exceeds"):
+        problem.evaluate(genomes, np.random.default_rng(0), {})
