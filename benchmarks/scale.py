@@ -58,28 +58,34 @@ def _acrobot(threads: int = 1) -> tuple[EpisodicProblem, AgentConfig]:
     return problem, AgentConfig.from_dict({**spec.config, "population_size": 200})
 
 
-def _per_generation(agent: Agent, generations: int) -> tuple[float, list[float]]:
-    """Seconds per generation over ``generations`` generations, and the best fitnesses."""
-    start = time.perf_counter()
-    best = [float(agent.step()["fitness/best"]) for _ in range(generations)]
-    return (time.perf_counter() - start) / generations, best
+def _paired(a: Agent, b: Agent, generations: int) -> tuple[float, float]:
+    """Median seconds per generation of two agents of the same run (same seed, config and
+    problem settings, so the same genomes each generation), stepped alternately so that
+    this shared machine's drifts hit both alike; their fitnesses are asserted equal."""
+    a.step()  # compile, start workers
+    b.step()
+    ta, tb = [], []
+    for _ in range(generations):
+        for agent, times in ((a, ta), (b, tb)):
+            start = time.perf_counter()
+            agent.step()
+            times.append(time.perf_counter() - start)
+        assert a.state.champion == b.state.champion, "the two runs differ"
+        assert [g.fitness for g in a.state.genomes] == [g.fitness for g in b.state.genomes]
+    return float(np.median(ta)), float(np.median(tb))
 
 
 def ray_overhead(generations: int) -> None:
     say("## 1. Ray overhead, Acrobot-v1, population 200, 5 scenarios (seconds per generation)")
     problem, config = _acrobot()
     plain = Agent(problem, config, seed=0)
-    plain.step()  # compile, warm
-    t_plain, best_plain = _per_generation(plain, generations)
     problem, config = _acrobot()
     with RayExecutor(1) as ex:
-        agent = Agent(problem, config, seed=0, executor=ex)
-        agent.step()
-        t_ray, best_ray = _per_generation(agent, generations)
-    assert best_ray == best_plain, "1 worker gave other fitnesses than in process"
+        t_plain, t_ray = _paired(plain, Agent(problem, config, seed=0, executor=ex), generations)
     say(
         f"in process {t_plain:.3f} s; 1 Ray worker {t_ray:.3f} s; overhead "
-        f"{100 * (t_ray / t_plain - 1):+.1f} % (over {generations} warm generations)"
+        f"{100 * (t_ray / t_plain - 1):+.1f} % (medians over {generations} generations, "
+        "stepped alternately)"
     )
 
 
@@ -124,16 +130,12 @@ def workers(names: list[str]) -> None:
 
 def threads(generations: int) -> None:
     say("## 3. Threads, Acrobot-v1, population 200, 5 scenarios (seconds per generation)")
-    out = {}
-    for n in (1, 2):
-        problem, config = _acrobot(threads=n)
-        agent = Agent(problem, config, seed=0)
-        agent.step()
-        out[n] = _per_generation(agent, generations)
-    assert out[1][1] == out[2][1], "2 threads gave other fitnesses than 1"
+    one = Agent(*_acrobot(threads=1), seed=0)
+    two = Agent(*_acrobot(threads=2), seed=0)
+    t1, t2 = _paired(one, two, generations)
     say(
-        f"1 thread {out[1][0]:.3f} s, 2 threads {out[2][0]:.3f} s, speed-up "
-        f"{out[1][0] / out[2][0]:.2f}x (over {generations} generations)"
+        f"1 thread {t1:.3f} s, 2 threads {t2:.3f} s, speed-up {t1 / t2:.2f}x (medians over "
+        f"{generations} generations, stepped alternately)"
     )
 
 
