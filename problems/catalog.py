@@ -143,11 +143,23 @@ def catalog() -> list[ProblemSpec]:
 
 
 def find_gymnasium_env(name: str) -> ProblemSpec | None:
-    """Any registered Gymnasium env id, with the library's default config."""
+    """Any registered Gymnasium env id, with the library's default config.
+
+    Returns None for a name Gymnasium does not know (the registry then says "unknown
+    problem", listing the known ones).
+
+    Raises:
+        ValueError: Gymnasium knows the name but cannot make it as given (a deprecated or
+            missing version, a missing dependency): Gymnasium's own message.
+    """
     import gymnasium
 
     try:
         gymnasium.spec(name)
-    except Exception:  # gymnasium raises several error types for unknown ids
+    except (gymnasium.error.NameNotFound, gymnasium.error.NamespaceNotFound):
+        return None
+    except gymnasium.error.Error as err:  # e.g. DeprecatedEnv: "use Taxi-v4 instead"
+        raise ValueError(f"{name!r} is a Gymnasium id torchagent cannot use: {err}") from None
+    except Exception:  # anything else gymnasium raises for a malformed id
         return None
     return env_spec(name, name, f"Gymnasium env {name}")

@@ -140,6 +140,12 @@ def test_problems_lists_xor() -> None:
     ("args", "message"),
     [
         (["run", "nosuchproblem"], "unknown problem 'nosuchproblem'"),
+        (
+            ["run", "Taxi-v3"],
+            "'Taxi-v3' is a Gymnasium id torchagent cannot use: Environment "
+            "version v3 for `Taxi` is deprecated. Please use `Taxi-v4` instead.",
+        ),
+        (["run", "Taxi-v4"], "the observation space must be a 1-D Box, got Discrete(500)"),
         (["run", "xor", "--set", "nosuchkey=1"], "unknown --set key 'nosuchkey'"),
         (["run", "xor", "--set", "population_size=many"], "expected an integer"),
         (["run", "xor", "--set", "scenarios=3"], "evaluation setting of xor (its settings: none)"),
@@ -168,6 +174,31 @@ def test_bad_input_is_one_line_and_status_2(
     assert message in err
     assert len(err.strip().splitlines()) == 1
     assert not (tmp_path / "runs").exists()  # nothing was written
+
+
+def test_cuda_on_a_torch_without_it_is_refused_before_anything_is_written(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import torch
+
+    from torchagent.cli import main
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)  # as on a CPU-only build
+    run_dir = tmp_path / "acrobot"
+    assert main(["run", "acrobot", "--device", "cuda", "--run-dir", str(run_dir)]) == 2
+    err = capsys.readouterr().err
+    assert "device 'cuda': this torch has no usable CUDA" in err
+    assert len(err.strip().splitlines()) == 1 and not run_dir.exists()
+
+
+def test_box2d_runs_get_the_progress_bar_over_rounds() -> None:
+    from torchagent import registry
+    from torchagent.cli import BOX2D_ENTRY_POINT, _env_entry_point
+
+    assert _env_entry_point(registry.get("lunar_lander")).startswith(BOX2D_ENTRY_POINT)
+    assert _env_entry_point(registry.get("bipedal_walker")).startswith(BOX2D_ENTRY_POINT)
+    assert not _env_entry_point(registry.get("acrobot")).startswith(BOX2D_ENTRY_POINT)
+    assert _env_entry_point(registry.get("xor")) == ""
 
 
 def test_existing_run_directory_is_never_overwritten(tmp_path: Path) -> None:

@@ -195,6 +195,11 @@ def _make_problem(
         raise CLIError(f"cannot set up {spec.name}: {err}") from None
 
 
+BOX2D_ENTRY_POINT = "gymnasium.envs.box2d"
+"""Where Gymnasium's Box2D envs live (LunarLander, BipedalWalker: evaluations long enough
+for a progress bar over their scenario rounds)."""
+
+
 def _env_entry_point(spec: ProblemSpec) -> str:
     """The Gymnasium entry point of a problem's env ('' for other problems)."""
     import gymnasium
@@ -330,7 +335,7 @@ def cmd_run(args: argparse.Namespace) -> None:
         )
     run_settings = {"problem": spec.name, "seed": args.seed, "preset": args.preset}
     problem = _make_problem(spec, settings, args.device, args.threads)
-    if hasattr(problem, "progress") and "Box2D" in _env_entry_point(spec):
+    if hasattr(problem, "progress") and _env_entry_point(spec).startswith(BOX2D_ENTRY_POINT):
         problem.progress = not args.quiet  # long evaluations: a bar over the rounds
     executor = _executor(args)
     try:

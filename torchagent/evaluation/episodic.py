@@ -149,6 +149,11 @@ class EpisodicProblem:
             )
         self.threads = threads
         self.device = None if device is None else torch.device(device)
+        if self.device is not None and self.device.type == "cuda" and not torch.cuda.is_available():
+            raise ValueError(
+                f"device {str(self.device)!r}: this torch has no usable CUDA "
+                f"(torch.cuda.is_available() is False; torch {torch.__version__})"
+            )
         if self.device is not None and self.device.type != "cpu" and backend == "numba":
             raise ValueError(f"the numba backend runs on the CPU only, not on {self.device}")
         self.max_steps = max_steps
