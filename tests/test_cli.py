@@ -225,6 +225,31 @@ def test_corrupt_checkpoint_fails_resume_cleanly(tmp_path: Path) -> None:
     assert out.returncode == 2 and "corrupt or truncated checkpoint" in out.stderr
 
 
+def test_a_truncated_latest_checkpoint_leaves_show_and_eval_working(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from torchagent.cli import main
+
+    run_dir = tmp_path / "r"
+    common = ["--pop-size", "12", "--run-dir", str(run_dir), "--quiet"]
+    assert main(["run", "cartpole", "--generations", "2", *common]) == 0
+    champion = Genome.load(run_dir / "champion.json")
+    latest = run_dir / "checkpoints" / "latest.pt"
+    latest.write_bytes(latest.read_bytes()[:100])
+    capsys.readouterr()
+    assert main(["show", str(run_dir), "--png", str(tmp_path / "c.png")]) == 0
+    out = capsys.readouterr()
+    assert "corrupt or truncated checkpoint" in out.err and "using checkpoints/best.pt" in out.err
+    assert f"edges: {len(champion.edges)}\n" in out.out  # the run's champion
+    assert f"hidden {champion.num_hidden})" in out.out
+    assert main(["eval", str(run_dir), "--episodes", "3"]) == 0
+    assert "using checkpoints/best.pt" in capsys.readouterr().err
+    assert main(["resume", str(run_dir), "--generations", "3", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "corrupt or truncated checkpoint" in err and "best.pt (generation" in err
+    assert len(latest.read_bytes()) == 100  # nothing was overwritten
+
+
 def test_run_acrobot_on_a_tiny_budget(tmp_path: Path) -> None:
     run_dir = tmp_path / "acro"
     out = cli(

@@ -405,7 +405,14 @@ def cmd_resume(args: argparse.Namespace) -> None:
         problem = _make_problem(run.spec, run.settings, threads=args.threads)
         agent = Agent.resume(root / "checkpoints" / "latest.pt", problem, executor=executor)
     except (FileNotFoundError, ValueError) as err:
-        raise CLIError(str(err)) from None
+        best = _readable_best(root) if "checkpoint" in str(err) else None
+        hint = (
+            f"; checkpoints/best.pt (generation {best.generation}) is readable: copy it over "
+            "latest.pt to resume from there"
+            if best is not None
+            else ""
+        )
+        raise CLIError(f"{err}{hint}") from None
     target = args.generations or agent.state.config.generations
     try:
         if executor is not None:
@@ -423,13 +430,30 @@ def _start(executor: RayExecutor) -> None:
         raise CLIError(f"cannot start the Ray workers: {err}") from None
 
 
+def _readable_best(root: Path) -> EvolutionState | None:
+    """The run's ``checkpoints/best.pt``, or None if it is missing or unreadable."""
+    try:
+        return load_checkpoint(root / "checkpoints" / "best.pt")
+    except (FileNotFoundError, ValueError):
+        return None
+
+
 def _load_run(root: Path) -> tuple[RunSettings, EvolutionState, Genome]:
     """The settings, the EvolutionState and the champion of the run in ``root``."""
     run = _read_run(root)
     try:
         state = load_checkpoint(root / "checkpoints" / "latest.pt")
     except (FileNotFoundError, ValueError) as err:
-        raise CLIError(str(err)) from None
+        best = _readable_best(root)
+        if best is None:
+            raise CLIError(str(err)) from None
+        # best.pt is written whenever the champion improves, so its champion is the run's.
+        state = best
+        print(
+            f"torchagent: warning: {err}; using checkpoints/best.pt (generation "
+            f"{state.generation}), whose champion is the run's",
+            file=sys.stderr,
+        )
     if state.champion is None:
         raise CLIError(f"{root}: the run has no champion yet")
     return run, state, state.champion
