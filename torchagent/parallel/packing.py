@@ -1,4 +1,4 @@
-"""Genomes in a compact form for sending to workers: five flat numpy arrays for a whole
+"""Genomes in a compact form for sending to workers: six flat numpy arrays for a whole
 chunk, instead of a pickle of thousands of small Python objects.
 
 Input and bias nodes are implied by the sizes (their ids are fixed); every other node is
