@@ -126,7 +126,7 @@ def test_bad_executor_settings_are_refused() -> None:
 
 def test_cli_refuses_bad_worker_counts(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     code = main(["run", "cartpole", "--workers", "0", "--run-dir", str(tmp_path / "r")])
-    assert code == 2 and "--workers must be >= 1, got 0" in capsys.readouterr().err
+    assert code == 2 and "workers must be an integer >= 1, got 0" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
     code = main(["run", "xor", "--workers", "2", "--run-dir", str(tmp_path / "x")])
     assert code == 2 and "cannot be evaluated on workers" in capsys.readouterr().err
@@ -271,6 +271,23 @@ def test_cli_runs_give_the_same_result_whatever_the_workers(tmp_path: Path, clus
     for name in ("2 workers", "3 workers", "cluster"):
         assert _history(tmp_path / name) == history, name
         assert (tmp_path / name / "champion.json").read_text() == champion, name
+
+
+def test_an_executor_uses_a_ray_the_user_started_and_leaves_it_running(cluster: str) -> None:
+    problem = registry.get("cartpole").build({})
+    genomes = _population("cartpole", 1)
+    from torchagent.parallel.ray_executor import _use_loopback
+
+    _use_loopback()  # a driver of a loopback cluster must take the loopback address too
+    ray.init(address=cluster)
+    try:
+        with RayExecutor() as executor:  # no count: every CPU of the cluster
+            out = executor.play(problem, genomes, [4, 5])
+            assert executor.workers == 2 and len(set(executor.worker_pids())) == 2
+        assert ray.is_initialized()  # the user's connection is the user's to close
+    finally:
+        ray.shutdown()
+    np.testing.assert_array_equal(out.returns, problem.play_chunk(genomes, [4, 5]).returns)
 
 
 class _KillOnce(EpisodicProblem):

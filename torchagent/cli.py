@@ -402,10 +402,9 @@ def cmd_resume(args: argparse.Namespace) -> None:
     run = _read_run(root)
     executor = _executor(args)
     try:
-        problem = _make_problem(run.spec, run.settings, threads=args.threads)
-        agent = Agent.resume(root / "checkpoints" / "latest.pt", problem, executor=executor)
+        state = load_checkpoint(root / "checkpoints" / "latest.pt")
     except (FileNotFoundError, ValueError) as err:
-        best = _readable_best(root) if "checkpoint" in str(err) else None
+        best = _readable_best(root)
         hint = (
             f"; checkpoints/best.pt (generation {best.generation}) is readable: copy it over "
             "latest.pt to resume from there"
@@ -413,6 +412,11 @@ def cmd_resume(args: argparse.Namespace) -> None:
             else ""
         )
         raise CLIError(f"{err}{hint}") from None
+    problem = _make_problem(run.spec, run.settings, threads=args.threads)
+    try:
+        agent = Agent.from_state(state, problem, executor=executor)
+    except ValueError as err:
+        raise CLIError(str(err)) from None
     target = args.generations or agent.state.config.generations
     try:
         if executor is not None:
@@ -699,9 +703,10 @@ def _executor(args: argparse.Namespace) -> RayExecutor | None:
     workers, address = args.workers, args.ray_address
     if workers is None and address is None:
         return None
-    if workers is not None and workers < 1:
-        raise CLIError(f"--workers must be >= 1, got {workers}")
-    return RayExecutor(workers, address=address)
+    try:
+        return RayExecutor(workers, address=address)
+    except ValueError as err:
+        raise CLIError(f"--workers / --ray-address: {err}") from None
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -109,7 +109,7 @@ class RayExecutor:
             default) keeps each worker's batch as large as possible: a chunk's rollout pays
             its per-step Python cost once, whatever its size, which is what dominates the
             fast batched tasks (Acrobot on 1 worker: +54 % per generation with 2 chunks,
-            measured). More lets a worker that finished early take another chunk while a
+            one unpaired measurement on a busy machine). More lets a worker that finished early take another chunk while a
             slow one finishes (Box2D episodes differ in length); each chunk costs a round
             trip.
         max_restarts: how often Ray restarts a worker whose process died, and how often it
@@ -143,10 +143,10 @@ class RayExecutor:
         self.chunks_per_worker = chunks_per_worker
         self.max_restarts = max_restarts
         self.object_store_memory = object_store_memory
+        self._started = False
         self._owns_ray = False
         self._actors: list[Any] = []
         self._problem: Any = None
-        self.chunks_played = 0
 
     def __repr__(self) -> str:
         where = self.address or "local"
@@ -197,10 +197,11 @@ class RayExecutor:
             self._owns_ray = True
         if self.workers is None:
             self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        self._started = True
 
     def _attach(self, problem: Playable) -> None:
         """Workers holding ``problem`` (new ones if they held another)."""
-        if not self._owns_ray and not _import_ray().is_initialized():
+        if not self._started:
             self.start()
         ray = _import_ray()
         if self._problem is problem and self._actors:
@@ -229,15 +230,17 @@ class RayExecutor:
         self._problem = None
 
     def close(self) -> None:
-        """Stop the workers, and Ray if this executor started it (idempotent)."""
-        ray = _import_ray()
-        if ray.is_initialized():
-            self._kill_actors()
-            if self._owns_ray:
-                ray.shutdown()
+        """Stop the workers, and Ray if this executor started it (idempotent; nothing to do
+        if it never started, e.g. when Ray is not installed)."""
+        if self._started:
+            ray = _import_ray()
+            if ray.is_initialized():
+                self._kill_actors()
+                if self._owns_ray:
+                    ray.shutdown()
         self._actors = []
         self._problem = None
-        self._owns_ray = False
+        self._owns_ray = self._started = False
 
     # ------------------------------------------------------------------- playing
     def play(self, problem: Playable, genomes: Sequence[Genome], seeds: Sequence[int]) -> Rollout:
@@ -286,7 +289,6 @@ class RayExecutor:
         finally:
             for ref in pending:
                 ray.cancel(ref)
-        self.chunks_played += len(bounds)
         returns = np.concatenate([r[0] for r in results if r is not None])
         steps = np.concatenate([r[1] for r in results if r is not None])
         if returns.shape != (n * e,):
