@@ -109,9 +109,9 @@ class RayExecutor:
             default) keeps each worker's batch as large as possible: a chunk's rollout pays
             its per-step Python cost once, whatever its size, which is what dominates the
             fast batched tasks (Acrobot on 1 worker: +54 % per generation with 2 chunks,
-            one unpaired measurement on a busy machine). More lets a worker that finished early take another chunk while a
-            slow one finishes (Box2D episodes differ in length); each chunk costs a round
-            trip.
+            one unpaired measurement on a busy machine). More lets a worker that finished
+            early take another chunk while a slow one finishes (Box2D episodes differ in
+            length); each chunk costs a round trip.
         max_restarts: how often Ray restarts a worker whose process died, and how often it
             runs a call again on the restarted worker.
         object_store_memory: bytes of Ray's object store for a local instance (None: Ray's
