@@ -55,5 +55,10 @@ def make_problem(
             return gym_envs.make_vector(env_id, n, env_kwargs=env_kwargs)
 
     return EpisodicProblem(
-        make_env, probe.observation_space, probe.action_space, name=env_id, **kwargs
+        make_env,
+        probe.observation_space,
+        probe.action_space,
+        name=env_id,
+        env_kwargs=env_kwargs,
+        **kwargs,
     )

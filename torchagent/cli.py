@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import signal
 import sys
 import threading
@@ -509,6 +510,12 @@ def cmd_eval(args: argparse.Namespace) -> None:
     train = state.problem_state.get("scenario_seeds", [])
     seeds = fresh_seeds(train, args.episodes, args.seed)
     returns = problem.episode_returns(champion, seeds)
+    if args.returns_file is not None:
+        record = {"seeds": seeds, "returns": returns.tolist()}
+        try:
+            atomic_write_text(args.returns_file, json.dumps(record, indent=1) + "\n")
+        except OSError as err:
+            raise CLIError(f"cannot write {args.returns_file}: {err}") from None
     print(
         f"{spec.name}: champion over {len(seeds)} fresh episodes (seeds never used in "
         f"training): mean {returns.mean():.4g}, std {returns.std():.4g}, "
@@ -556,22 +563,47 @@ EXPORTS = {"torchscript": ".pt", "export": ".pt2", "onnx": ".onnx"}
 def cmd_export(args: argparse.Namespace) -> None:
     from torchagent import export
 
-    _, _, champion = _load_run(args.run_dir)
-    out: Path = args.output or args.run_dir / f"champion{EXPORTS[args.format]}"
-    if args.format == "export" and out == args.run_dir / "champion.pt":
+    run, state, champion = _load_run(args.run_dir)
+    stem = "policy" if args.policy else "champion"
+    out: Path = args.output or args.run_dir / f"{stem}{EXPORTS[args.format]}"
+    if out == args.run_dir / "champion.pt" and (args.format != "torchscript" or args.policy):
         raise CLIError("champion.pt is the run's TorchScript file; choose another --output")
-    writer = {
-        "torchscript": export.export_torchscript,
-        "export": export.export_torch_export,
-        "onnx": export.export_onnx,
-    }[args.format]
     try:
-        path = writer(champion, out)
+        if args.policy:
+            path = _export_policy(run, state, champion, out, args.format)
+        else:
+            writer = {
+                "torchscript": export.export_torchscript,
+                "export": export.export_torch_export,
+                "onnx": export.export_onnx,
+            }[args.format]
+            path = writer(champion, out)
     except ImportError as err:
         raise CLIError(str(err)) from None
     except (OSError, ValueError, TypeError) as err:
         raise CLIError(f"cannot export to {out}: {err}") from None
     print(f"wrote {path}")
+
+
+def _export_policy(
+    run: RunSettings, state: EvolutionState, champion: Genome, out: Path, format: str
+) -> Path:
+    from torchagent.evaluation import EpisodicProblem
+    from torchagent.policy import export_policy
+
+    problem = run.problem()
+    if not isinstance(problem, EpisodicProblem):
+        raise CLIError(
+            f"{run.spec.name} is not an episodic env problem: its champion has no env to act "
+            "in; export the network without --policy"
+        )
+    metadata = {
+        "env_id": run.spec.env_id or problem.name,
+        "problem": run.spec.name,
+        "seed": run.seed,
+        "generation": state.generation,
+    }
+    return export_policy(champion, problem, out, format=format, metadata=metadata)  # type: ignore[arg-type]
 
 
 def cmd_show(args: argparse.Namespace) -> None:
@@ -652,6 +684,12 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seed", type=int, default=1, help="seed of the fresh episode seeds")
     ev.add_argument("--render", type=Path, metavar="GIF", help="write one episode as a GIF")
     ev.add_argument(
+        "--returns-file",
+        type=Path,
+        metavar="JSON",
+        help="write every episode's seed and return as JSON",
+    )
+    ev.add_argument(
         "--png",
         type=Path,
         help="test plot to write, for problems with one (uav: Fig. 6b; default "
@@ -662,7 +700,15 @@ def build_parser() -> argparse.ArgumentParser:
     exp = sub.add_parser("export", help="the champion as TorchScript, torch.export or ONNX")
     exp.add_argument("run_dir", type=Path)
     exp.add_argument("--format", choices=sorted(EXPORTS), default="torchscript")
-    exp.add_argument("--output", type=Path, help="file to write (default RUN_DIR/champion.*)")
+    exp.add_argument(
+        "--output", type=Path, help="file to write (default RUN_DIR/champion.* or policy.*)"
+    )
+    exp.add_argument(
+        "--policy",
+        action="store_true",
+        help="a whole policy: raw observations in, the env's action out (scaling, network "
+        "and action decoding in one file)",
+    )
     exp.set_defaults(func=cmd_export)
 
     show = sub.add_parser("show", help="the champion's nodes and edges, and its drawing")

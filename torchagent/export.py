@@ -339,6 +339,19 @@ def export_torch_export(
     step, target, meta, example, dynamic = _prepare(
         module_or_genome, path, batch, dtype, "export_torch_export"
     )
+    return write_torch_export(step, example, dynamic, meta, target)
+
+
+def write_torch_export(
+    step: torch.nn.Module,
+    example: tuple[Tensor, ...],
+    dynamic: dict[str, Any] | None,
+    meta: dict[str, str],
+    target: Path,
+) -> Path:
+    """``torch.export`` ``step`` on ``example`` inputs and save it atomically to ``target``
+    with the extra files ``meta`` (the shared writer of :func:`export_torch_export` and
+    :func:`torchagent.policy.export_policy`)."""
     program = torch.export.export(step, example, dynamic_shapes=dynamic, strict=False)
     atomic_write(target, lambda fh: torch.export.save(program, fh, extra_files=meta))
     return target
@@ -395,17 +408,40 @@ def export_onnx(
     step, target, meta, example, dynamic = _prepare(
         module_or_genome, path, batch, dtype, "export_onnx"
     )
+    return write_onnx(
+        step, example, dynamic, meta, target, STEP_INPUTS, STEP_OUTPUTS, opset_version
+    )
+
+
+def write_onnx(
+    step: torch.nn.Module,
+    example: tuple[Tensor, ...],
+    dynamic: dict[str, Any] | None,
+    meta: dict[str, str],
+    target: Path,
+    inputs: tuple[str, ...],
+    outputs: tuple[str, ...],
+    opset_version: int | None = None,
+) -> Path:
+    """Export ``step`` to ONNX (the dynamo exporter, weights inside the one file) with the
+    given input and output names, ``meta`` in its ``metadata_props``, and write it
+    atomically to ``target`` (the shared writer of :func:`export_onnx` and
+    :func:`torchagent.policy.export_policy`).
+
+    Raises:
+        ImportError: the packages ``onnx`` and ``onnxscript`` are missing.
+    """
     _require_onnx()
     with warnings.catch_warnings():
-        # The four inputs share one batch dimension on purpose; the exporter says so.
+        # The inputs share one batch dimension on purpose; the exporter says so.
         warnings.filterwarnings("ignore", r".*axis name", UserWarning)
         program = torch.onnx.export(
             step,
             example,
             None,
             dynamo=True,
-            input_names=list(STEP_INPUTS),
-            output_names=list(STEP_OUTPUTS),
+            input_names=list(inputs),
+            output_names=list(outputs),
             dynamic_shapes=dynamic,
             opset_version=opset_version,
             external_data=False,

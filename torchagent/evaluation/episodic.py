@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, Literal
 
 import numpy as np
@@ -71,7 +71,10 @@ class EpisodicProblem:
         device: where the networks run (None: the CPU); a CUDA device uses the torch
             backend, the environments stay where they are (numpy on the CPU).
         max_steps: a cap on episode length (None: the env's own time limit).
-        name: for messages and reports.
+        name: for messages and reports; the Gymnasium env id where there is one (policy
+            files record it, :func:`torchagent.policy.export_policy`).
+        env_kwargs: the keyword arguments of ``gymnasium.make`` that make this env, if any
+            (recorded in policy files; not used to build the env, ``make_env`` does that).
         progress: show a tqdm bar over the scenario rounds of each evaluation (for long
             ones, such as the Box2D tasks); off by default.
         compact: let :func:`rollout` stop computing genomes whose episodes have all
@@ -102,6 +105,7 @@ class EpisodicProblem:
         device: torch.device | str | None = None,
         max_steps: int | None = None,
         name: str = "episodic",
+        env_kwargs: Mapping[str, Any] | None = None,
         progress: bool = False,
         compact: bool = True,
         scale_observations: bool = True,
@@ -123,6 +127,8 @@ class EpisodicProblem:
         if isinstance(negative, bool) or not isinstance(negative, (int, float)) or negative < 1:
             raise ValueError(f"progress_threshold_negative must be >= 1, got {negative!r}")
         self.make_env = make_env
+        self.observation_space = observation_space
+        self.action_space = action_space
         self.actions = ActionMap(action_space)
         self.observations = ObservationScaler(observation_space, scale_observations)
         self.n_inputs = self.observations.n_inputs
@@ -158,6 +164,7 @@ class EpisodicProblem:
             raise ValueError(f"the numba backend runs on the CPU only, not on {self.device}")
         self.max_steps = max_steps
         self.name = name
+        self.env_kwargs = dict(env_kwargs or {})
         self.progress = progress
         self.executor: Executor = InProcess()
         """Where the episodes are played (:mod:`torchagent.parallel`); set by
