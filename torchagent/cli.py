@@ -1,5 +1,5 @@
-"""The ``torchagent`` command: ``run``, ``resume``, ``eval``, ``export``, ``show`` and
-``problems``.
+"""The ``torchagent`` command: ``run``, ``resume``, ``eval``, ``export``, ``show``, ``plot``
+and ``problems``.
 
 A run directory explains itself::
 
@@ -11,6 +11,8 @@ A run directory explains itself::
     RUN_DIR/champion.pt            the champion as TorchScript (torch.jit.load, no torchagent)
     RUN_DIR/tensorboard/           TensorBoard event files (tensorboard --logdir RUN_DIR)
     RUN_DIR/history.csv            one row of statistics per generation
+    RUN_DIR/history.png            the history drawn (fitness, diversity, selection, rates,
+                                   improvement, size), redrawn whenever a run stops
     RUN_DIR/test_angles.png        written by ``eval`` for problems with a test plot (uav)
 
 Every bad input (an unknown problem, an unknown ``--set`` key, a value of the wrong type,
@@ -247,14 +249,21 @@ class _StopRun(Exception):
 
 
 def _evolve(
-    agent: Agent, root: Path, generations: int, quiet: bool, stop_after: int | None = None
+    agent: Agent,
+    root: Path,
+    generations: int,
+    quiet: bool,
+    stop_after: int | None = None,
+    hparams: Mapping[str, Any] | None = None,
 ) -> None:
     """Run to ``generations`` with the run directory's reporters, stopping early after
-    generation ``stop_after`` or on SIGINT (then :class:`RunStopped`)."""
+    generation ``stop_after`` or on SIGINT (then :class:`RunStopped`). However it ends,
+    ``history.png`` is drawn from the history written so far; ``hparams`` are the run's
+    settings for TensorBoard's HParams dashboard."""
     target = generations
     progress = Progress(target, agent.state.generation, not quiet)
     start = time.perf_counter()
-    board = TensorBoardLogger(root / "tensorboard")
+    board = TensorBoardLogger(root / "tensorboard", run_settings=hparams)
     with _Interrupt() as interrupt:
 
         def stop(agent: Agent, stats: Stats) -> None:
@@ -276,6 +285,7 @@ def _evolve(
         finally:
             progress.close()
             board.close()
+            _draw_history(root)
     if result is None:
         raise RunStopped(root, agent.state.generation, target, interrupted=interrupt.requested)
     champ = result.champion
@@ -284,6 +294,24 @@ def _evolve(
         f"champion fitness {champ.fitness:.6g} ({champ.num_hidden} hidden nodes, "
         f"{len(champ.edges)} edges); run directory {root}"
     )
+
+
+def _draw_history(root: Path) -> None:
+    """``RUN_DIR/history.png`` from its history, if it has one; a failure to draw is a
+    warning (the run's files are what matters)."""
+    if not (root / "history.csv").is_file():
+        return
+    from torchagent.plots import write_history_png
+
+    try:
+        write_history_png(root)
+    except (OSError, ValueError) as err:
+        print(f"torchagent: warning: history.png not drawn: {err}", file=sys.stderr)
+
+
+def _run_hparams(run: Mapping[str, Any], settings: Mapping[str, Any]) -> dict[str, Any]:
+    """The run's settings as hparams: problem, seed, preset, then its evaluation settings."""
+    return {**run, **settings}
 
 
 class RunStopped(Exception):
@@ -348,7 +376,8 @@ def cmd_run(args: argparse.Namespace) -> None:
             _start(executor)  # before the run directory exists: a failed start leaves none
         root.mkdir(parents=True, exist_ok=True)
         atomic_write_text(root / "config.toml", config_toml(run_settings, settings, config))
-        _evolve(agent, root, config.generations, args.quiet, args.stop_after)
+        hparams = _run_hparams(run_settings, settings)
+        _evolve(agent, root, config.generations, args.quiet, args.stop_after, hparams)
     finally:
         if executor is not None:
             executor.close()
@@ -362,6 +391,7 @@ class RunSettings:
     settings: dict[str, Any]
     config: AgentConfig
     seed: int
+    preset: str = "default"
 
     def problem(self) -> Problem:
         return _make_problem(self.spec, self.settings)
@@ -394,7 +424,10 @@ def _read_run(root: Path) -> RunSettings:
         settings = spec.check_settings(settings)
     except ValueError as err:
         raise CLIError(f"{root}/config.toml: {err}") from None
-    return RunSettings(spec, settings, resolve_config({}, table, {}), seed)
+    preset = run.get("preset", "default")
+    if not isinstance(preset, str):
+        raise CLIError(f"{root}/config.toml: [run] preset must be a string, got {preset!r}")
+    return RunSettings(spec, settings, resolve_config({}, table, {}), seed, preset)
 
 
 def cmd_resume(args: argparse.Namespace) -> None:
@@ -422,7 +455,10 @@ def cmd_resume(args: argparse.Namespace) -> None:
     try:
         if executor is not None:
             _start(executor)
-        _evolve(agent, root, target, args.quiet, args.stop_after)
+        hparams = _run_hparams(
+            {"problem": run.spec.name, "seed": run.seed, "preset": run.preset}, run.settings
+        )
+        _evolve(agent, root, target, args.quiet, args.stop_after, hparams)
     finally:
         if executor is not None:
             executor.close()
@@ -620,6 +656,25 @@ def cmd_show(args: argparse.Namespace) -> None:
     print(f"topology drawn in {png}")
 
 
+def cmd_plot(args: argparse.Namespace) -> None:
+    from torchagent.plots import plot_history
+
+    runs: list[Path] = args.run_dirs
+    for root in runs:
+        if not root.is_dir():
+            raise CLIError(f"no run directory at {root}")
+    out: Path = args.output or (runs[0] / "history.png" if len(runs) == 1 else Path("runs.png"))
+    if out.is_dir():
+        raise CLIError(f"--output {out} is a directory; give a file name")
+    try:
+        plot_history(runs, out, labels=args.labels, title=args.title)
+    except (FileNotFoundError, ValueError) as err:
+        raise CLIError(str(err)) from None
+    except OSError as err:
+        raise CLIError(f"cannot write {out}: {err}") from None
+    print(f"wrote {out}")
+
+
 def cmd_problems(args: argparse.Namespace) -> None:
     for name in registry.names():
         spec = registry.get(name)
@@ -715,6 +770,18 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("run_dir", type=Path)
     show.add_argument("--png", type=Path, help="drawing to write (default RUN_DIR/champion.png)")
     show.set_defaults(func=cmd_show)
+
+    plot = sub.add_parser("plot", help="the histories of one or more runs, side by side")
+    plot.add_argument("run_dirs", type=Path, nargs="+", metavar="RUN_DIR")
+    plot.add_argument(
+        "--output",
+        type=Path,
+        metavar="PNG",
+        help="figure to write (default: RUN_DIR/history.png for one run, runs.png for several)",
+    )
+    plot.add_argument("--labels", nargs="+", metavar="NAME", help="a name per run")
+    plot.add_argument("--title", help="the figure's title")
+    plot.set_defaults(func=cmd_plot)
 
     problems = sub.add_parser("problems", help="list the problems 'run' knows")
     problems.set_defaults(func=cmd_problems)

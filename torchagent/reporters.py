@@ -43,8 +43,12 @@ __all__ = [
 ]
 
 HPARAM_METRIC = "fitness/best_so_far"
-"""The scalar the hparams dashboard reports for each run: its last value is the run's final
-best fitness."""
+"""The first scalar the hparams dashboard reports for each run: its last value is the run's
+final best fitness."""
+
+HPARAM_METRICS: tuple[str, ...] = (HPARAM_METRIC, "fitness/best", "fitness/mean")
+"""The scalars the hparams dashboard shows for each run (their last values: the run's final
+scores), with every ``validation/*`` scalar of the run's first stats."""
 
 _DERIVED = ("cost/seconds_per_generation", "cost/env_steps_per_second")
 
@@ -124,12 +128,14 @@ class TensorBoardLogger:
       the last champion once more if the last generation was not drawn.
 
     On the first call it also writes the AgentConfig as a markdown table (text tag
-    ``config``) and as hyperparameters for TensorBoard's HPARAMS dashboard. The
+    ``config``) and, with the run's own settings (``run_settings``: the problem, the seed,
+    the evaluation settings), as hyperparameters for TensorBoard's HPARAMS dashboard. The
     hyperparameters go into this run's own directory (the plugin's experiment and
     session-start summaries written by this run's writer) rather than through
     ``SummaryWriter.add_hparams``, which always opens a sub-run named by a timestamp; the
-    metric is the existing scalar ``fitness/best_so_far``, whose last value the dashboard
-    shows, i.e. the run's final best fitness. :meth:`close` marks the session finished.
+    metrics are existing scalars (:data:`HPARAM_METRICS`: ``fitness/best_so_far``,
+    ``fitness/best``, ``fitness/mean`` and any ``validation/*``), whose last values the
+    dashboard shows, i.e. the run's final scores. :meth:`close` marks the session finished.
     The writer is flushed after every call.
 
     Args:
@@ -137,9 +143,13 @@ class TensorBoardLogger:
         histogram_every: histogram period in generations; 0 switches histograms off.
         draw_every: champion-drawing period in generations; 0 switches drawings off.
         hparams: whether to write the hyperparameter summaries.
+        run_settings: more hyperparameters beside the config (the CLI gives the problem,
+            seed, preset and evaluation settings), under their own names; a name the config
+            also has is refused.
 
     Raises:
-        ValueError: a negative or non-integer period.
+        ValueError: a negative or non-integer period, or a run setting named like a config
+            field.
     """
 
     def __init__(
@@ -149,6 +159,7 @@ class TensorBoardLogger:
         histogram_every: int = 1,
         draw_every: int = 10,
         hparams: bool = True,
+        run_settings: Mapping[str, Any] | None = None,
     ) -> None:
         _check_every("histogram_every", histogram_every, 0)
         _check_every("draw_every", draw_every, 0)
@@ -158,6 +169,7 @@ class TensorBoardLogger:
         self.histogram_every = histogram_every
         self.draw_every = draw_every
         self.hparams = hparams
+        self.run_settings = dict(run_settings or {})
         self._writer: SummaryWriter | None = SummaryWriter(log_dir=str(self.log_dir))
         self._clock = _GenerationClock()
         self._started = False
@@ -181,7 +193,7 @@ class TensorBoardLogger:
         step = int(stats["generation"])
         state = agent.state
         if not self._started:
-            self._write_config(state.config.to_dict(), step)
+            self._write_config(state.config.to_dict(), step, stats)
             self._started = True
         for tag, value in stats.items():
             number = _as_float(value)
@@ -231,15 +243,21 @@ class TensorBoardLogger:
         assert file_writer is not None  # SummaryWriter opens it in its constructor
         return file_writer
 
-    def _write_config(self, config: Mapping[str, Any], step: int) -> None:
+    def _write_config(self, config: Mapping[str, Any], step: int, stats: Mapping[str, Any]) -> None:
         writer = self.writer
         writer.add_text("config", config_markdown(config), step)
         if not self.hparams:
             return
         from torch.utils.tensorboard.summary import hparams as hparams_summaries
 
-        values = {k: _hparam_value(v) for k, v in config.items() if v is not None}
-        experiment, start, _ = hparams_summaries(values, {HPARAM_METRIC: None})
+        clash = sorted(set(self.run_settings) & set(config))
+        if clash:
+            raise ValueError(f"run settings named like config fields: {', '.join(clash)}")
+        merged = {**self.run_settings, **config}
+        values = {k: _hparam_value(v) for k, v in merged.items() if v is not None}
+        validation = [t for t in stats if t.startswith("validation/")]
+        metrics = dict.fromkeys([*HPARAM_METRICS, *validation])
+        experiment, start, _ = hparams_summaries(values, metrics)
         self._file_writer().add_summary(experiment, step)
         self._file_writer().add_summary(start, step)
 
