@@ -84,6 +84,7 @@ from problems._batch import (
     check_seeds,
     mask_rows,
 )
+from torchagent.evaluation import is_box2d
 
 __all__ = [
     "PAPER_BENCHMARKS",
@@ -93,7 +94,6 @@ __all__ = [
 ]
 
 
-_BOX2D_ENTRY_POINT = "gymnasium.envs.box2d"
 _ASYNC_MIN_ENVS = 2
 _ASYNC_MIN_CPUS = 4
 _ASYNC_ENVS_PER_CPU = 2
@@ -119,8 +119,7 @@ def _find_spec(env_id: str) -> gymnasium.envs.registration.EnvSpec:
 
 
 def _is_box2d(spec: gymnasium.envs.registration.EnvSpec) -> bool:
-    entry = spec.entry_point
-    return isinstance(entry, str) and entry.startswith(_BOX2D_ENTRY_POINT)
+    return is_box2d(spec.entry_point)
 
 
 def _auto_asynchronous(

@@ -151,6 +151,7 @@ def test_problems_lists_xor() -> None:
         (["run", "xor", "--set", "scenarios=3"], "evaluation setting of xor (its settings: none)"),
         (["run", "xor", "--scenarios", "3"], "problem 'xor' has no evaluation setting scenarios"),
         (["run", "xor", "--device", "cpu"], "problem 'xor' takes no option device"),
+        (["run", "cartpole", "--device", "tpu9"], "cannot set up cartpole"),
         (["run", "cartpole", "--set", "scenarios=0"], "scenarios must be an integer >= 1"),
         (["run", "cartpole", "--set", "progressive=maybe"], "progressive=maybe: expected a bool"),
         (["run", "xor", "--stop-after", "0"], "--stop-after must be >= 1"),
@@ -192,13 +193,18 @@ def test_cuda_on_a_torch_without_it_is_refused_before_anything_is_written(
 
 
 def test_box2d_runs_get_the_progress_bar_over_rounds() -> None:
-    from torchagent import registry
-    from torchagent.cli import BOX2D_ENTRY_POINT, _env_entry_point
+    import gymnasium
 
-    assert _env_entry_point(registry.get("lunar_lander")).startswith(BOX2D_ENTRY_POINT)
-    assert _env_entry_point(registry.get("bipedal_walker")).startswith(BOX2D_ENTRY_POINT)
-    assert not _env_entry_point(registry.get("acrobot")).startswith(BOX2D_ENTRY_POINT)
-    assert _env_entry_point(registry.get("xor")) == ""
+    from problems import gym_envs
+    from torchagent import registry
+    from torchagent.cli import _is_box2d
+
+    assert _is_box2d(registry.get("lunar_lander")) and _is_box2d(registry.get("bipedal_walker"))
+    assert not _is_box2d(registry.get("acrobot")) and not _is_box2d(registry.get("xor"))
+    # The same check as gym_envs' choice of worker processes, on every Box2D id and others.
+    for env_id in ("LunarLander-v3", "BipedalWalker-v3", "CarRacing-v3", "Acrobot-v1"):
+        spec = gymnasium.spec(env_id)
+        assert gym_envs._is_box2d(spec) == ("box2d" in str(spec.entry_point))
 
 
 def test_existing_run_directory_is_never_overwritten(tmp_path: Path) -> None:
@@ -225,7 +231,59 @@ def test_corrupt_checkpoint_fails_resume_cleanly(tmp_path: Path) -> None:
     assert out.returncode == 2 and "corrupt or truncated checkpoint" in out.stderr
 
 
-def test_a_truncated_latest_checkpoint_leaves_show_and_eval_working(
+def test_damaged_latest_checkpoints_leave_show_eval_and_export_working(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """eval, show and export read champion.json and best.pt, never latest.pt."""
+    from torchagent.cli import main
+
+    run_dir = tmp_path / "r"
+    common = ["--pop-size", "12", "--run-dir", str(run_dir), "--quiet"]
+    assert main(["run", "cartpole", "--generations", "2", *common]) == 0
+    champion = Genome.load(run_dir / "champion.json")
+    for name in ("latest.pt", "previous.pt"):
+        path = run_dir / "checkpoints" / name
+        path.write_bytes(path.read_bytes()[:100])
+    capsys.readouterr()
+    assert main(["show", str(run_dir), "--png", str(tmp_path / "c.png")]) == 0
+    out = capsys.readouterr()
+    assert out.err == ""  # nothing to warn about: latest.pt is not read
+    assert f"edges: {len(champion.edges)}\n" in out.out  # the run's champion
+    assert f"hidden {champion.num_hidden})" in out.out
+    assert main(["eval", str(run_dir), "--episodes", "3"]) == 0
+    assert main(["export", str(run_dir), "--output", str(tmp_path / "c.pt")]) == 0
+    assert capsys.readouterr().err == ""
+    assert len((run_dir / "checkpoints" / "latest.pt").read_bytes()) == 100  # untouched
+
+
+def test_resume_falls_back_to_the_previous_checkpoint_and_ends_as_an_unbroken_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from torchagent.cli import main
+
+    common = ["--pop-size", "12", "--quiet"]
+    whole, broken = tmp_path / "whole", tmp_path / "broken"
+    assert main(["run", "cartpole", "--generations", "4", *common, "--run-dir", str(whole)]) == 0
+    stopped = ["--generations", "4", "--stop-after", "3", *common, "--run-dir", str(broken)]
+    assert main(["run", "cartpole", *stopped]) == 0
+    latest = broken / "checkpoints" / "latest.pt"
+    latest.write_bytes(latest.read_bytes()[:100])  # generation 3 lost
+    capsys.readouterr()
+    assert main(["resume", str(broken), "--quiet"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "corrupt or truncated checkpoint" in err[0], err
+    assert "resuming from checkpoints/previous.pt (generation 2)" in err[0]
+    with (broken / "history.csv").open() as fh:
+        generations = [int(float(row["generation"])) for row in csv.DictReader(fh)]
+    assert generations == [1, 2, 3, 4]  # generation 3's row written once, by the resumed run
+    a = load_checkpoint(whole / "checkpoints" / "latest.pt")
+    b = load_checkpoint(broken / "checkpoints" / "latest.pt")
+    assert a.champion is not None and b.champion is not None
+    assert a.champion.to_json() == b.champion.to_json()
+    assert [g.to_json() for g in a.genomes] == [g.to_json() for g in b.genomes]
+
+
+def test_resume_without_a_readable_checkpoint_is_one_line_and_removes_nothing(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from torchagent.cli import main
@@ -233,21 +291,62 @@ def test_a_truncated_latest_checkpoint_leaves_show_and_eval_working(
     run_dir = tmp_path / "r"
     common = ["--pop-size", "12", "--run-dir", str(run_dir), "--quiet"]
     assert main(["run", "cartpole", "--generations", "2", *common]) == 0
-    champion = Genome.load(run_dir / "champion.json")
-    latest = run_dir / "checkpoints" / "latest.pt"
-    latest.write_bytes(latest.read_bytes()[:100])
+    for name in ("latest.pt", "previous.pt"):
+        path = run_dir / "checkpoints" / name
+        path.write_bytes(path.read_bytes()[:100])
+    before = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
     capsys.readouterr()
-    assert main(["show", str(run_dir), "--png", str(tmp_path / "c.png")]) == 0
-    out = capsys.readouterr()
-    assert "corrupt or truncated checkpoint" in out.err and "using checkpoints/best.pt" in out.err
-    assert f"edges: {len(champion.edges)}\n" in out.out  # the run's champion
-    assert f"hidden {champion.num_hidden})" in out.out
-    assert main(["eval", str(run_dir), "--episodes", "3"]) == 0
-    assert "using checkpoints/best.pt" in capsys.readouterr().err
     assert main(["resume", str(run_dir), "--generations", "3", "--quiet"]) == 2
-    err = capsys.readouterr().err
-    assert "corrupt or truncated checkpoint" in err and "best.pt (generation" in err
-    assert len(latest.read_bytes()) == 100  # nothing was overwritten
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no readable checkpoints/previous.pt either" in err[0], err
+    after = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+    assert after == before
+
+
+@pytest.mark.parametrize("existed", [False, True])
+def test_a_run_that_fails_before_its_first_checkpoint_removes_what_it_wrote(
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    existed: bool,
+) -> None:
+    """The failed run leaves nothing that would stop the next ``torchagent run`` (a
+    directory it was given stays, empty)."""
+    from torchagent import cli
+    from torchagent.parallel import WorkerError
+
+    def fail(self: object, *args: object, **kwargs: object) -> None:
+        raise WorkerError("a Ray worker died while playing chunk 0")
+
+    run_dir = tmp_path / "runs" / "c"
+    if existed:
+        run_dir.mkdir(parents=True)
+    monkeypatch.setattr(cli.Agent, "run", fail)
+    args = ["run", "cartpole", "--generations", "2", "--run-dir", str(run_dir), "--quiet"]
+    assert cli.main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "a Ray worker died" in err[0] and "removed" in err[0], err
+    assert run_dir.exists() == existed
+    assert not existed or list(run_dir.iterdir()) == []
+    assert (tmp_path / "runs").is_dir()  # a parent that existed stays
+    monkeypatch.undo()
+    assert cli.main(args) == 0  # the next run of that directory starts cleanly
+
+
+def test_ctrl_c_before_the_first_generation_keeps_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from torchagent import cli
+
+    def interrupt(self: object, *args: object, **kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    run_dir = tmp_path / "c"
+    monkeypatch.setattr(cli.Agent, "run", interrupt)
+    assert cli.main(["run", "cartpole", "--run-dir", str(run_dir), "--quiet"]) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "before generation 1 completed; nothing saved" in err[0]
+    assert not run_dir.exists()
 
 
 def test_run_acrobot_on_a_tiny_budget(tmp_path: Path) -> None:

@@ -19,6 +19,7 @@ import torch
 from test_export import BLOCK_TORCHAGENT
 
 from problems.control import make_problem
+from torchagent.checkpoint import load_checkpoint
 from torchagent.cli import main
 from torchagent.evaluation.spaces import ActionMap, ObservationScaler
 from torchagent.policy import POLICY_META, Policy, export_policy
@@ -155,7 +156,9 @@ def test_exported_policy_plays_as_torchagent_eval_scored(tmp_path: Path) -> None
         meta = result["meta"]
         assert meta["env_id"] == gym.spec(meta["env_id"]).id
         assert meta["seed"] == 0 and meta["problem"] == problem
-        assert meta["generation"] == 2 and meta["torchagent_version"]
+        # The generation whose checkpoint (best.pt) holds the champion.
+        found = load_checkpoint(tmp_path / problem / "checkpoints" / "best.pt").generation
+        assert meta["generation"] == found and meta["torchagent_version"]
         assert meta["file_format"] == fmt
 
 

@@ -15,7 +15,13 @@ from tensorboard.plugins.hparams import plugin_data_pb2
 from problems.supervised import XOR
 from torchagent.config import CONTROLLED_RATES, AgentConfig
 from torchagent.evolution import Agent, RunResult
-from torchagent.reporters import HPARAM_METRIC, ConsoleLogger, TensorBoardLogger, format_line
+from torchagent.reporters import (
+    HPARAM_METRIC,
+    HPARAM_METRICS,
+    ConsoleLogger,
+    TensorBoardLogger,
+    format_line,
+)
 
 GENERATIONS = 3
 LOAD_ALL = {"scalars": 0, "histograms": 0, "images": 0, "tensors": 0, "compressedHistograms": 0}
@@ -125,7 +131,8 @@ def test_histograms_config_text_and_hparams(logged_run: tuple[Path, RunResult]) 
     experiment = plugin_data_pb2.HParamsPluginData.FromString(
         content["_hparams_/experiment"]
     ).experiment
-    assert [m.name.tag for m in experiment.metric_infos] == [HPARAM_METRIC]
+    assert [m.name.tag for m in experiment.metric_infos] == list(HPARAM_METRICS)
+    assert HPARAM_METRICS[0] == HPARAM_METRIC
     assert "_hparams_/session_end_info" in content
     # The hparams live in the run itself: no timestamped sub-run beside the event file.
     assert [p for p in log_dir.iterdir() if p.is_dir()] == []

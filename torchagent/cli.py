@@ -198,9 +198,12 @@ def _make_problem(
         raise CLIError(f"cannot set up {spec.name}: {err}") from None
 
 
-BOX2D_ENTRY_POINT = "gymnasium.envs.box2d"
-"""Where Gymnasium's Box2D envs live (LunarLander, BipedalWalker: evaluations long enough
-for a progress bar over their scenario rounds)."""
+def _is_box2d(spec: ProblemSpec) -> bool:
+    """Whether a problem's env is a Box2D one (long evaluations: a bar over their scenario
+    rounds); the check :mod:`problems.gym_envs` makes too."""
+    from torchagent.evaluation import is_box2d
+
+    return is_box2d(_env_entry_point(spec))
 
 
 def _env_entry_point(spec: ProblemSpec) -> str:
@@ -278,6 +281,8 @@ def _evolve(
         except KeyboardInterrupt:
             raise RunStopped(root, agent.state.generation, target, interrupted=True) from None
         except WorkerError as err:
+            if not (root / "checkpoints" / "latest.pt").exists():
+                raise CLIError(str(err)) from None
             raise CLIError(
                 f"{err}\nthe checkpoint of generation {agent.state.generation} is kept; "
                 f"resume with: torchagent resume {root}"
@@ -316,13 +321,20 @@ def _run_hparams(run: Mapping[str, Any], settings: Mapping[str, Any]) -> dict[st
 
 class RunStopped(Exception):
     """A run stopped before its planned length: by ``--stop-after`` (exit 0) or SIGINT (exit
-    130). The checkpoint of the last complete generation is on disk."""
+    130). The checkpoint of the last complete generation is on disk (``saved``), or none
+    completed and the run directory was removed."""
 
-    def __init__(self, root: Path, generation: int, target: int, interrupted: bool) -> None:
-        super().__init__(
-            f"stopped after generation {generation} of {target}; resume with: "
-            f"torchagent resume {root}"
-        )
+    def __init__(
+        self, root: Path, generation: int, target: int, interrupted: bool, saved: bool = True
+    ) -> None:
+        if saved:
+            message = (
+                f"stopped after generation {generation} of {target}; resume with: "
+                f"torchagent resume {root}"
+            )
+        else:
+            message = f"stopped before generation 1 completed; nothing saved, {root} removed"
+        super().__init__(message)
         self.interrupted = interrupted
 
 
@@ -364,13 +376,14 @@ def cmd_run(args: argparse.Namespace) -> None:
         )
     run_settings = {"problem": spec.name, "seed": args.seed, "preset": args.preset}
     problem = _make_problem(spec, settings, args.device, args.threads)
-    if hasattr(problem, "progress") and _env_entry_point(spec).startswith(BOX2D_ENTRY_POINT):
+    if hasattr(problem, "progress") and _is_box2d(spec):
         problem.progress = not args.quiet  # long evaluations: a bar over the rounds
     executor = _executor(args)
     try:
         agent = Agent(problem, config, seed=args.seed, executor=executor)
     except ValueError as err:
         raise CLIError(str(err)) from None
+    created = not root.exists()  # else an empty directory: only what the run adds goes
     try:
         if executor is not None:
             _start(executor)  # before the run directory exists: a failed start leaves none
@@ -378,9 +391,35 @@ def cmd_run(args: argparse.Namespace) -> None:
         atomic_write_text(root / "config.toml", config_toml(run_settings, settings, config))
         hparams = _run_hparams(run_settings, settings)
         _evolve(agent, root, config.generations, args.quiet, args.stop_after, hparams)
+    except BaseException as err:
+        if (root / "checkpoints" / "latest.pt").exists():
+            raise  # a generation is saved: the run can be resumed, the directory stays
+        _remove_unstarted(root, created)
+        if isinstance(err, (RunStopped, KeyboardInterrupt)):
+            raise RunStopped(root, 0, config.generations, True, saved=False) from None
+        if isinstance(err, CLIError):
+            raise CLIError(f"{err}; no generation completed, {root} removed") from None
+        raise
     finally:
         if executor is not None:
             executor.close()
+
+
+def _remove_unstarted(root: Path, created: bool) -> None:
+    """Remove what a run that failed before its first checkpoint wrote: the run directory
+    if the run created it, else only the files it added to the (empty) directory it was
+    given, so that the next ``torchagent run`` of that name starts cleanly."""
+    import shutil
+
+    if created:
+        shutil.rmtree(root, ignore_errors=True)
+        return
+    for name in ("config.toml", "tensorboard", "checkpoints", "history.csv", "history.png"):
+        path = root / name
+        if path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
+        elif path.exists():
+            path.unlink(missing_ok=True)
 
 
 @dataclasses.dataclass
@@ -435,17 +474,8 @@ def cmd_resume(args: argparse.Namespace) -> None:
     root: Path = args.run_dir
     run = _read_run(root)
     executor = _executor(args)
-    try:
-        state = load_checkpoint(root / "checkpoints" / "latest.pt")
-    except (FileNotFoundError, ValueError) as err:
-        best = _readable_best(root)
-        hint = (
-            f"; checkpoints/best.pt (generation {best.generation}) is readable: copy it over "
-            "latest.pt to resume from there"
-            if best is not None
-            else ""
-        )
-        raise CLIError(f"{err}{hint}") from None
+    state = _resumable_state(root)
+    _trim_history(root, state.generation)
     problem = _make_problem(run.spec, run.settings, threads=args.threads)
     try:
         agent = Agent.from_state(state, problem, executor=executor)
@@ -464,6 +494,56 @@ def cmd_resume(args: argparse.Namespace) -> None:
             executor.close()
 
 
+def _resumable_state(root: Path) -> EvolutionState:
+    """The state to resume: ``checkpoints/latest.pt``, or when it is missing or damaged the
+    one it replaced, ``checkpoints/previous.pt`` (one generation back), said in one line.
+    Neither file is changed here."""
+    checkpoints = root / "checkpoints"
+    try:
+        return load_checkpoint(checkpoints / "latest.pt")
+    except (FileNotFoundError, ValueError) as err:
+        problem = str(err)
+    try:
+        state = load_checkpoint(checkpoints / "previous.pt")
+    except (FileNotFoundError, ValueError):
+        raise CLIError(f"{problem}; no readable checkpoints/previous.pt either") from None
+    print(
+        f"torchagent: warning: {problem}; resuming from checkpoints/previous.pt "
+        f"(generation {state.generation})",
+        file=sys.stderr,
+    )
+    return state
+
+
+def _trim_history(root: Path, generation: int) -> None:
+    """Drop the rows of ``history.csv`` after ``generation`` (those of a generation whose
+    checkpoint was lost: the resumed run writes them again), atomically."""
+    import csv
+    import io
+
+    path = root / "history.csv"
+    if not path.is_file():
+        return
+    with path.open(newline="") as fh:
+        rows = list(csv.reader(fh))
+    if not rows or "generation" not in rows[0]:
+        return
+    col = rows[0].index("generation")
+
+    def keep(row: list[str]) -> bool:
+        try:
+            return float(row[col]) <= generation
+        except (IndexError, ValueError):
+            return True
+
+    kept = [rows[0], *(r for r in rows[1:] if keep(r))]
+    if len(kept) == len(rows):
+        return
+    buffer = io.StringIO()
+    csv.writer(buffer).writerows(kept)
+    atomic_write_text(path, buffer.getvalue())
+
+
 def _start(executor: RayExecutor) -> None:
     try:
         executor.start()
@@ -471,33 +551,45 @@ def _start(executor: RayExecutor) -> None:
         raise CLIError(f"cannot start the Ray workers: {err}") from None
 
 
-def _readable_best(root: Path) -> EvolutionState | None:
-    """The run's ``checkpoints/best.pt``, or None if it is missing or unreadable."""
+def _readable(path: Path) -> EvolutionState | None:
+    """The checkpoint at ``path``, or None if it is missing or unreadable."""
     try:
-        return load_checkpoint(root / "checkpoints" / "best.pt")
+        return load_checkpoint(path)
     except (FileNotFoundError, ValueError):
         return None
 
 
 def _load_run(root: Path) -> tuple[RunSettings, EvolutionState, Genome]:
-    """The settings, the EvolutionState and the champion of the run in ``root``."""
+    """The settings, a state and the champion of the run in ``root``, for ``eval``,
+    ``show`` and ``export``: the champion from ``champion.json`` (written whenever it
+    improves), else from ``checkpoints/best.pt``; the state (its generation and training
+    seeds) from best.pt, else from the latest readable checkpoint. latest.pt, rewritten
+    every generation, is read only when best.pt cannot be."""
     run = _read_run(root)
+    checkpoints = root / "checkpoints"
+    champion: Genome | None = None
+    note = ""
     try:
-        state = load_checkpoint(root / "checkpoints" / "latest.pt")
-    except (FileNotFoundError, ValueError) as err:
-        best = _readable_best(root)
-        if best is None:
-            raise CLIError(str(err)) from None
-        # best.pt is written whenever the champion improves, so its champion is the run's.
-        state = best
-        print(
-            f"torchagent: warning: {err}; using checkpoints/best.pt (generation "
-            f"{state.generation}), whose champion is the run's",
-            file=sys.stderr,
-        )
-    if state.champion is None:
+        champion = Genome.load(root / "champion.json")
+    except FileNotFoundError:
+        pass
+    except (OSError, ValueError) as err:
+        note = f"champion.json is unreadable ({err})"
+    state: EvolutionState | None = None
+    for source in ("best.pt", "latest.pt", "previous.pt"):
+        state = _readable(checkpoints / source)
+        if state is not None:
+            break
+    if state is None:
+        found = "no readable checkpoint" if checkpoints.is_dir() else "no checkpoint yet"
+        raise CLIError(f"{root}: {found} (best.pt, latest.pt, previous.pt)")
+    if champion is None:
+        champion = state.champion
+        if note:
+            print(f"torchagent: warning: {note}; using checkpoints/{source}", file=sys.stderr)
+    if champion is None:
         raise CLIError(f"{root}: the run has no champion yet")
-    return run, state, state.champion
+    return run, state, champion
 
 
 def fresh_seeds(train: Sequence[int], n: int, seed: int) -> list[int]:

@@ -367,9 +367,11 @@ def format_line(stats: Mapping[str, Any], seconds: float | None = None) -> str:
 # ------------------------------------------------------------------ run directory
 class RunDirectory:
     """Writes a run's files as generations complete: ``checkpoints/latest.pt`` every
-    generation; ``checkpoints/best.pt``, ``champion.json`` and ``champion.pt``
-    (TorchScript) when the champion improves; a row of ``history.csv``. A resumed run
-    appends to the history with the columns it has."""
+    generation, the one it replaces kept as ``checkpoints/previous.pt`` (so a damaged
+    latest.pt costs one generation: ``torchagent resume`` falls back to it);
+    ``checkpoints/best.pt``, ``champion.json`` and ``champion.pt`` (TorchScript) when the
+    champion improves; a row of ``history.csv``. A resumed run appends to the history with
+    the columns it has. Every file is written atomically (temp file, then rename)."""
 
     def __init__(self, root: Path) -> None:
         self.root = root
@@ -383,7 +385,11 @@ class RunDirectory:
             self._columns = header.split(",") if header else None
 
     def __call__(self, agent: Agent, stats: Stats) -> None:
-        agent.save(self.checkpoints / "latest.pt")
+        latest = self.checkpoints / "latest.pt"
+        if latest.exists():
+            # A rename: whatever happens next, one of the two names holds a whole checkpoint.
+            os.replace(latest, self.checkpoints / "previous.pt")
+        agent.save(latest)
         champion = agent.state.champion
         improved = (
             champion is not None

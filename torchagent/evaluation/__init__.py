@@ -11,17 +11,19 @@ The batched environment is anything with the :class:`~torchagent.problem.Batched
 interface; this package knows no particular task.
 """
 
-from torchagent.evaluation.episodic import EpisodicProblem
+from torchagent.evaluation.episodic import BOX2D_ENTRY_POINT, EpisodicProblem, is_box2d
 from torchagent.evaluation.progressive import passes, progressive_fitness
 from torchagent.evaluation.rollout import Rollout, rollout
 from torchagent.evaluation.spaces import ActionMap, ObservationScaler
 
 __all__ = [
+    "BOX2D_ENTRY_POINT",
     "ActionMap",
     "EpisodicProblem",
     "ObservationScaler",
     "Rollout",
     "passes",
+    "is_box2d",
     "progressive_fitness",
     "rollout",
 ]

@@ -20,6 +20,16 @@ from torchagent.nn.population import PopulationNet
 from torchagent.parallel.executor import Executor, InProcess
 from torchagent.problem import EnvFactory, Evaluation
 
+BOX2D_ENTRY_POINT = "gymnasium.envs.box2d"
+"""Where Gymnasium's Box2D envs live (LunarLander, BipedalWalker): the tasks whose episodes
+are long and stepped in Python, where worker processes and progress bars pay."""
+
+
+def is_box2d(entry_point: object) -> bool:
+    """Whether a Gymnasium entry point (``EnvSpec.entry_point``) is a Box2D env's; the one
+    check the CLI's progress bar and :mod:`problems.gym_envs` share."""
+    return isinstance(entry_point, str) and entry_point.startswith(BOX2D_ENTRY_POINT)
+
 
 class EpisodicProblem:
     """A batched episodic task as an AGENT :class:`~torchagent.problem.Problem`, with
