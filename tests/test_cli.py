@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import os
 import subprocess
 import sys
@@ -18,6 +20,25 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def cli(*args: str | Path, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
+    """``torchagent ARGS`` in this process (the console script's entry point, ``main``),
+    its stdout, stderr and exit status captured; :func:`cli_process` runs it as a process."""
+    from torchagent.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    here = os.getcwd()
+    os.chdir(cwd)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main([str(a) for a in args])
+            except SystemExit as exit:  # argparse's usage errors
+                code = exit.code if isinstance(exit.code, int) else 1
+    finally:
+        os.chdir(here)
+    return subprocess.CompletedProcess(list(args), code, out.getvalue(), err.getvalue())
+
+
+def cli_process(*args: str | Path, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     return subprocess.run(
         [sys.executable, "-m", "torchagent.cli", *map(str, args)],
@@ -132,7 +153,7 @@ def test_ctrl_c_finishes_the_generation_and_says_how_to_resume(tmp_path: Path) -
 
 
 def test_problems_lists_xor() -> None:
-    out = cli("problems")
+    out = cli_process("problems")  # the module runs as a program
     assert out.returncode == 0 and "xor" in out.stdout
 
 
