@@ -4,10 +4,18 @@ missing env) behind a green run; the reason of every allowed skip must say CUDA.
 
 from __future__ import annotations
 
+import os
+
 import pytest
 import torch
 
 _UNEXPECTED: list[str] = []
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # One of several test processes (pytest-xdist): torch's intra-op pool on every core in
+    # each of them oversubscribes the machine (measured: a torch-backend rollout test 9x
+    # slower). The tests that count threads set numba's explicitly.
+    torch.set_num_threads(1)
 
 
 def _allowed(reason: str) -> bool:

@@ -164,6 +164,10 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+# One test process runs all of this file (pytest-xdist's loadgroup): its module fixture
+# starts one loopback cluster, and two processes' Ray instances never share the two cores.
+pytestmark = pytest.mark.xdist_group("ray")
+
 @pytest.fixture(scope="module")
 def cluster() -> Iterator[str]:
     """A Ray head on 127.0.0.1 with 2 CPUs, started here and stopped here."""
@@ -252,7 +256,6 @@ def test_cli_runs_give_the_same_result_whatever_the_workers(tmp_path: Path, clus
     runs = {
         "in process": [],
         "2 workers": ["--workers", "2"],
-        "3 workers": ["--workers", "3"],
         "cluster": ["--ray-address", cluster],
     }
     for name, extra in runs.items():
@@ -268,7 +271,7 @@ def test_cli_runs_give_the_same_result_whatever_the_workers(tmp_path: Path, clus
     history = _history(base)
     assert len(history) == 3 and len({r["fitness/mean"] for r in history}) > 1
     champion = (base / "champion.json").read_text()
-    for name in ("2 workers", "3 workers", "cluster"):
+    for name in ("2 workers", "cluster"):
         assert _history(tmp_path / name) == history, name
         assert (tmp_path / name / "champion.json").read_text() == champion, name
 

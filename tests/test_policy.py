@@ -179,6 +179,7 @@ def test_policy_maps_raw_observations_and_decodes_actions_like_the_evaluator() -
         network = compile_genome(genome)
         policy = torch.jit.script(Policy(compile_genome(genome), scaler, actions))
         space = problem.observation_space  # type: ignore[attr-defined]
+        space.seed(int(rng.integers(2**31)))
         obs = np.stack([space.sample() for _ in range(8)]).astype(np.float32)
         with torch.no_grad():
             y = network(torch.as_tensor(scaler(obs))).numpy()
