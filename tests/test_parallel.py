@@ -168,6 +168,7 @@ def _free_port() -> int:
 # starts one loopback cluster, and two processes' Ray instances never share the two cores.
 pytestmark = pytest.mark.xdist_group("ray")
 
+
 @pytest.fixture(scope="module")
 def cluster() -> Iterator[str]:
     """A Ray head on 127.0.0.1 with 2 CPUs, started here and stopped here."""
