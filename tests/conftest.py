@@ -12,9 +12,10 @@ import torch
 _UNEXPECTED: list[str] = []
 
 if os.environ.get("PYTEST_XDIST_WORKER"):
-    # One of several test processes (pytest-xdist): torch's intra-op pool on every core in
-    # each of them oversubscribes the machine (measured: a torch-backend rollout test 9x
-    # slower). The tests that count threads set numba's explicitly.
+    # One of several test processes (pytest-xdist): a torch intra-op pool on every core in
+    # each of them oversubscribes the machine (a torch-backend rollout test took 117 s in a
+    # run of 2 such processes beside other load, 16 s with this; the cause not isolated
+    # further). The tests that count threads set numba's explicitly.
     torch.set_num_threads(1)
 
 

@@ -246,10 +246,17 @@ def test_corrupt_checkpoint_fails_resume_cleanly(tmp_path: Path) -> None:
         ).returncode
         == 0
     )
-    latest = run_dir / "checkpoints" / "latest.pt"
-    latest.write_bytes(latest.read_bytes()[:100])
+    truncate(run_dir, "latest.pt")
     out = cli("resume", run_dir, "--generations", "2", "--quiet")
     assert out.returncode == 2 and "corrupt or truncated checkpoint" in out.stderr
+
+
+def truncate(run_dir: Path, *names: str) -> None:
+    """Damage checkpoints of ``run_dir`` as a crash mid-write of another tool would: cut
+    each to its first 100 bytes."""
+    for name in names:
+        path = run_dir / "checkpoints" / name
+        path.write_bytes(path.read_bytes()[:100])
 
 
 def test_damaged_latest_checkpoints_leave_show_eval_and_export_working(
@@ -262,9 +269,7 @@ def test_damaged_latest_checkpoints_leave_show_eval_and_export_working(
     common = ["--pop-size", "12", "--run-dir", str(run_dir), "--quiet"]
     assert main(["run", "cartpole", "--generations", "2", *common]) == 0
     champion = Genome.load(run_dir / "champion.json")
-    for name in ("latest.pt", "previous.pt"):
-        path = run_dir / "checkpoints" / name
-        path.write_bytes(path.read_bytes()[:100])
+    truncate(run_dir, "latest.pt", "previous.pt")
     capsys.readouterr()
     assert main(["show", str(run_dir), "--png", str(tmp_path / "c.png")]) == 0
     out = capsys.readouterr()
@@ -287,8 +292,7 @@ def test_resume_falls_back_to_the_previous_checkpoint_and_ends_as_an_unbroken_ru
     assert main(["run", "cartpole", "--generations", "4", *common, "--run-dir", str(whole)]) == 0
     stopped = ["--generations", "4", "--stop-after", "3", *common, "--run-dir", str(broken)]
     assert main(["run", "cartpole", *stopped]) == 0
-    latest = broken / "checkpoints" / "latest.pt"
-    latest.write_bytes(latest.read_bytes()[:100])  # generation 3 lost
+    truncate(broken, "latest.pt")  # generation 3 lost
     capsys.readouterr()
     assert main(["resume", str(broken), "--quiet"]) == 0
     err = capsys.readouterr().err.strip().splitlines()
@@ -312,9 +316,7 @@ def test_resume_without_a_readable_checkpoint_is_one_line_and_removes_nothing(
     run_dir = tmp_path / "r"
     common = ["--pop-size", "12", "--run-dir", str(run_dir), "--quiet"]
     assert main(["run", "cartpole", "--generations", "2", *common]) == 0
-    for name in ("latest.pt", "previous.pt"):
-        path = run_dir / "checkpoints" / name
-        path.write_bytes(path.read_bytes()[:100])
+    truncate(run_dir, "latest.pt", "previous.pt")
     before = {p: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
     capsys.readouterr()
     assert main(["resume", str(run_dir), "--generations", "3", "--quiet"]) == 2

@@ -102,24 +102,33 @@ def reference_outputs(genome: Genome, obs: np.ndarray) -> np.ndarray:
     )
 
 
-def run_child(tmp_path: Path, cases: dict, child: str = CHILD) -> dict:
+def run_isolated(
+    tmp_path: Path, child: str, *args: str, timeout: float = 120
+) -> subprocess.CompletedProcess[str]:
+    """Run the script ``child`` (it starts with :data:`BLOCK_TORCHAGENT`) in a fresh
+    interpreter (``-I``, no PYTHONPATH, cwd outside the repository); it must succeed."""
     script = tmp_path / "child.py"
     script.write_text(child)
-    cases_file = tmp_path / "cases.pt"
-    results_file = tmp_path / "results.pt"
-    torch.save(cases, cases_file)
     elsewhere = tmp_path / "elsewhere"
-    elsewhere.mkdir()
+    elsewhere.mkdir(exist_ok=True)
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     proc = subprocess.run(
-        [sys.executable, "-I", str(script), str(cases_file), str(results_file)],
+        [sys.executable, "-I", str(script), *args],
         cwd=elsewhere,
         env=env,
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=timeout,
     )
     assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def run_child(tmp_path: Path, cases: dict, child: str = CHILD) -> dict:
+    cases_file = tmp_path / "cases.pt"
+    results_file = tmp_path / "results.pt"
+    torch.save(cases, cases_file)
+    run_isolated(tmp_path, child, str(cases_file), str(results_file))
     return torch.load(results_file)
 
 

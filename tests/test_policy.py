@@ -5,9 +5,6 @@ as ``torchagent eval`` scored the champion."""
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 import textwrap
 from pathlib import Path
 
@@ -16,12 +13,13 @@ import numpy as np
 import onnx
 import pytest
 import torch
-from test_export import BLOCK_TORCHAGENT
+from test_export import BLOCK_TORCHAGENT, run_isolated
 
 from problems.control import make_problem
 from torchagent.checkpoint import load_checkpoint
 from torchagent.cli import main
 from torchagent.evaluation.spaces import ActionMap, ObservationScaler
+from torchagent.nn import compile_genome
 from torchagent.policy import POLICY_META, Policy, export_policy
 from torchagent.reference import random_genome
 
@@ -99,22 +97,9 @@ PLAYER = BLOCK_TORCHAGENT + textwrap.dedent(
 
 
 def play_elsewhere(tmp_path: Path, jobs: dict) -> dict:
-    script = tmp_path / "player.py"
-    script.write_text(PLAYER)
     jobs_file = tmp_path / "jobs.json"
     jobs_file.write_text(json.dumps(jobs))
-    elsewhere = tmp_path / "elsewhere"
-    elsewhere.mkdir()
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    proc = subprocess.run(
-        [sys.executable, "-I", str(script), str(jobs_file)],
-        cwd=elsewhere,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert proc.returncode == 0, proc.stderr
+    proc = run_isolated(tmp_path, PLAYER, str(jobs_file), timeout=600)
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
@@ -174,8 +159,6 @@ def test_policy_maps_raw_observations_and_decodes_actions_like_the_evaluator() -
         scaler: ObservationScaler = problem.observations  # type: ignore[attr-defined]
         actions: ActionMap = problem.actions  # type: ignore[attr-defined]
         genome = random_genome(rng, scaler.n_inputs, actions.n_outputs, 6)
-        from torchagent.nn import compile_genome
-
         network = compile_genome(genome)
         policy = torch.jit.script(Policy(compile_genome(genome), scaler, actions))
         space = problem.observation_space  # type: ignore[attr-defined]

@@ -257,7 +257,13 @@ def export_torchscript(
     """
     module = _as_module(module_or_genome, dtype, "export_torchscript")
     target = _target(path)
-    genome_json = module.to_genome().to_json()
+    return write_torchscript(module, target, {GENOME_EXTRA_FILE: module.to_genome().to_json()})
+
+
+def write_torchscript(module: torch.nn.Module, target: Path, extra: dict[str, str]) -> Path:
+    """Script ``module`` (which has a ``reset_state`` method), clear the copy's memory
+    history and save it atomically to ``target`` with the extra files ``extra`` (the shared
+    writer of :func:`export_torchscript` and :func:`torchagent.policy.export_policy`)."""
     with warnings.catch_warnings():
         # Recent torch releases deprecate TorchScript; its file format is still the one
         # plain torch.jit.load reads, which is what this function is for.
@@ -266,11 +272,17 @@ def export_torchscript(
         # the original, so clearing its history leaves the caller's episode as it was.
         scripted = torch.jit.script(module)
         scripted.reset_state()
-        atomic_write(
-            target,
-            lambda fh: torch.jit.save(scripted, fh, _extra_files={GENOME_EXTRA_FILE: genome_json}),
-        )
+        atomic_write(target, lambda fh: torch.jit.save(scripted, fh, _extra_files=extra))
     return target
+
+
+def dynamic_batch(inputs: tuple[str, ...], batch: int | None) -> dict[str, Any] | None:
+    """torch.export's ``dynamic_shapes`` for inputs that share a dynamic batch dimension
+    (dimension 0); None for a fixed ``batch``."""
+    if batch is not None:
+        return None
+    rows = torch.export.Dim("batch", min=1)
+    return {name: {0: rows} for name in inputs}
 
 
 def _prepare(
@@ -289,12 +301,7 @@ def _prepare(
     step = GenomeStep(module).eval()
     meta[META_EXTRA_FILE] = json.dumps(step.metadata(batch))
     example = step.example_inputs(_TRACE_BATCH if batch is None else batch)
-    dynamic: dict[str, Any] | None = None
-    if batch is not None:
-        return step, target, meta, example, dynamic
-    rows = torch.export.Dim("batch", min=1)
-    dynamic = {name: {0: rows} for name in STEP_INPUTS}
-    return step, target, meta, example, dynamic
+    return step, target, meta, example, dynamic_batch(STEP_INPUTS, batch)
 
 
 def export_torch_export(

@@ -48,7 +48,6 @@ genome is in :data:`~torchagent.export.GENOME_EXTRA_FILE`. Read them from TorchS
 
 import json
 import os
-import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
@@ -64,10 +63,12 @@ from torchagent.export import (
     GenomeStep,
     _check_batch,
     _target,
+    dynamic_batch,
     write_onnx,
     write_torch_export,
+    write_torchscript,
 )
-from torchagent.genome import Genome, atomic_write
+from torchagent.genome import Genome
 from torchagent.nn.module import GenomeModule, compile_genome
 
 __all__ = [
@@ -110,14 +111,23 @@ class _Conversions(nn.Module):
     action_scale: Tensor
     action_like: Tensor
 
-    def __init__(self, observations: ObservationScaler, actions: ActionMap) -> None:
+    def __init__(
+        self, network: GenomeModule, observations: ObservationScaler, actions: ActionMap
+    ) -> None:
         super().__init__()
+        if not isinstance(network, GenomeModule):
+            raise TypeError(f"a policy needs a GenomeModule, got {type(network).__name__}")
         if not isinstance(observations, ObservationScaler):
             raise TypeError(
                 f"observations must be an ObservationScaler, got {type(observations).__name__}"
             )
         if not isinstance(actions, ActionMap):
             raise TypeError(f"actions must be an ActionMap, got {type(actions).__name__}")
+        if network.n_inputs != observations.n_inputs or network.n_outputs != actions.n_outputs:
+            raise ValueError(
+                f"the network has {network.n_inputs} inputs and {network.n_outputs} outputs, "
+                f"the spaces need {observations.n_inputs} and {actions.n_outputs}"
+            )
         self.discrete = actions.kind == "discrete"
         self.start = int(actions.start) if self.discrete else 0
         f64 = torch.float64
@@ -162,10 +172,7 @@ class Policy(nn.Module):
         self, network: GenomeModule, observations: ObservationScaler, actions: ActionMap
     ) -> None:
         super().__init__()
-        if not isinstance(network, GenomeModule):
-            raise TypeError(f"Policy needs a GenomeModule, got {type(network).__name__}")
-        self.conversions = _Conversions(observations, actions)
-        _check_sizes(network.n_inputs, network.n_outputs, observations, actions)
+        self.conversions = _Conversions(network, observations, actions)
         self.network = network
 
     def forward(self, obs: Tensor) -> Tensor:
@@ -184,17 +191,21 @@ class Policy(nn.Module):
 
 class PolicyStep(nn.Module):
     """The functional policy step ``(obs, u1, u2, first) -> (action, u1_new, u2_new)`` that
-    torch.export and ONNX trace (calling convention in the module docstring)."""
+    torch.export and ONNX trace (calling convention in the module docstring); ``obs_dtype``
+    is the observations' dtype (the observation space's), that of the traced input."""
 
     def __init__(
-        self, network: GenomeModule, observations: ObservationScaler, actions: ActionMap
+        self,
+        network: GenomeModule,
+        observations: ObservationScaler,
+        actions: ActionMap,
+        obs_dtype: torch.dtype = torch.float32,
     ) -> None:
         super().__init__()
-        self.conversions = _Conversions(observations, actions)
-        _check_sizes(network.n_inputs, network.n_outputs, observations, actions)
+        self.conversions = _Conversions(network, observations, actions)
         self.step = GenomeStep(network)
         self.net_dtype = network.weight.dtype
-        self.obs_dtype = torch.float32
+        self.obs_dtype = obs_dtype
 
     def forward(
         self, obs: Tensor, u1: Tensor, u2: Tensor, first: Tensor
@@ -207,16 +218,6 @@ class PolicyStep(nn.Module):
         _, u1, u2, first = self.step.example_inputs(batch)
         obs = torch.zeros(batch, self.step.n_inputs, dtype=self.obs_dtype)
         return obs, u1, u2, first
-
-
-def _check_sizes(
-    n_inputs: int, n_outputs: int, observations: ObservationScaler, actions: ActionMap
-) -> None:
-    if n_inputs != observations.n_inputs or n_outputs != actions.n_outputs:
-        raise ValueError(
-            f"the network has {n_inputs} inputs and {n_outputs} outputs, the spaces need "
-            f"{observations.n_inputs} and {actions.n_outputs}"
-        )
 
 
 def _torch_dtype(np_dtype: Any) -> torch.dtype:
@@ -283,22 +284,11 @@ def export_policy(
     meta = _metadata(genome, problem, network, observations, actions, format, batch, metadata)
     extra = {POLICY_META: meta, GENOME_EXTRA_FILE: genome.to_json()}
     if format == "torchscript":
-        policy = Policy(network, observations, actions)
-        with warnings.catch_warnings():
-            # TorchScript is deprecated in recent torch; its files still load with plain
-            # torch.jit.load, which is what a policy file is for.
-            warnings.filterwarnings("ignore", r".*torch\.jit\.(script|save)", DeprecationWarning)
-            scripted = torch.jit.script(policy)
-            scripted.reset_state()
-            atomic_write(target, lambda fh: torch.jit.save(scripted, fh, _extra_files=extra))
-        return target
-    step = PolicyStep(network, observations, actions).eval()
-    step.obs_dtype = _torch_dtype(_observation_dtype(problem))
+        return write_torchscript(Policy(network, observations, actions), target, extra)
+    obs_dtype = _torch_dtype(_observation_dtype(problem))
+    step = PolicyStep(network, observations, actions, obs_dtype).eval()
     example = step.example_inputs(_TRACE_BATCH if batch is None else batch)
-    dynamic: dict[str, Any] | None = None
-    if batch is None:
-        rows = torch.export.Dim("batch", min=1)
-        dynamic = {name: {0: rows} for name in POLICY_INPUTS}
+    dynamic = dynamic_batch(POLICY_INPUTS, batch)
     if format == "export":
         return write_torch_export(step, example, dynamic, extra, target)
     return write_onnx(
