@@ -3,9 +3,12 @@ as a small JSON file so that long benchmark scripts resume where they stopped.
 
 A run is named by its problem, its seed and the settings it changes from the problem's
 defaults (AgentConfig fields and the problem's evaluation settings); its file lies under
-``benchmarks/results/<folder>/``. The test score is the champion's mean return over 100
-starts that training never used (``fresh_seeds(training seeds, 100, 10_000 + seed)``, the
-seeds of ``tests/test_learning.py``), so figures are comparable with the README's.
+``benchmarks/results/<folder>/``. The file records the whole config and evaluation settings
+it ran with: a file whose settings are not the ones the name means today (the defaults
+changed since) is stale, and is run again. The test score is the champion's mean return over
+100 test starts (``torchagent.evaluation.seeds.held_out_seeds(100, seed)``: starts no run trains
+or validates on), for the run's champion (the validated one, where the run validates) and
+for its training champion.
 """
 
 from __future__ import annotations
@@ -19,9 +22,9 @@ from typing import Any
 import numpy as np
 
 from torchagent import registry
-from torchagent.cli import fresh_seeds
 from torchagent.config import AgentConfig
 from torchagent.evaluation import EpisodicProblem
+from torchagent.evaluation.seeds import held_out_seeds
 from torchagent.evolution import Agent
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -41,6 +44,8 @@ CURVES = (
     "rates/add_node",
     "rates/activation",
     "rates/memory",
+    "validation/best",
+    "validation/champion",
 )
 """The per-generation statistics a run keeps."""
 TEST_STARTS = 100
@@ -73,45 +78,55 @@ def run(
     spec = registry.get(problem)
     tag = {**changes, **({"preset": preset} if preset else {})}
     path = RESULTS / folder / f"{run_name(problem, seed, tag)}.json"
-    if path.is_file():
-        return dict(json.loads(path.read_text()))
     config_fields = {f for f in AgentConfig().to_dict()}
-    base = dict(spec.config)
-    settings = {k: v for k, v in changes.items() if k not in config_fields}
-    if preset == "paper":
-        base = {**spec.config, **spec.paper_config}
-        settings = {**spec.paper_settings, **settings}
+    base, defaults = spec.preset(preset or "default")
+    settings = spec.check_settings(
+        {**defaults, **{k: v for k, v in changes.items() if k not in config_fields}}
+    )
     config = AgentConfig.from_dict(
         {**base, **{k: changes[k] for k in changes if k in config_fields}}
     )
+    if path.is_file():
+        old = dict(json.loads(path.read_text()))
+        if old.get("config") == config.to_dict() and old.get("settings") == settings:
+            return old
+        print(f"{path.name}: recorded with other settings (the defaults changed): run again")
     problem_obj = spec.build(settings)
     agent = Agent(problem_obj, config, seed=seed)
     start = time.perf_counter()
-    history = agent.run().history
+    result = agent.run()
+    history = result.history
     seconds = time.perf_counter() - start
-    champion = agent.state.champion
-    assert champion is not None and champion.fitness is not None
+    champion, trained = result.champion, result.training_champion
+    assert trained.fitness is not None
     record: dict[str, Any] = {
         "problem": problem,
         "seed": seed,
         "changes": tag,
+        "config": config.to_dict(),
+        "settings": settings,
         "seconds": seconds,
         "generations": config.generations,
         "population": config.population_size,
-        "train_fitness": float(champion.fitness),
+        "train_fitness": float(trained.fitness),
+        "validation_score": _plain(agent.state.validated_score),
+        "validation_episodes": agent.state.validation_episodes,
         "episodes": agent.state.episodes,
         "env_steps": agent.state.env_steps,
         "initial_rates": config.initial_rates(),
         "ratio_bounds": [config.tournament_ratio_min, config.tournament_ratio_max],
         "curves": {k: [_plain(h.get(k, float("nan"))) for h in history] for k in CURVES},
         "champion": champion.to_dict(),
+        "training_champion": trained.to_dict(),
     }
     if isinstance(problem_obj, EpisodicProblem):
-        train = agent.state.problem_state.get("scenario_seeds", [])
-        seeds = fresh_seeds(train, TEST_STARTS, 10_000 + seed)
+        seeds = held_out_seeds(TEST_STARTS, seed)
         returns = problem_obj.episode_returns(champion, seeds)
         record["test_mean"] = float(np.mean(returns))
         record["test_std"] = float(np.std(returns))
+        record["training_champion_test_mean"] = float(
+            np.mean(problem_obj.episode_returns(trained, seeds))
+        )
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(record))

@@ -22,6 +22,9 @@ EPISODIC_SETTINGS: dict[str, Any] = {
     "progress_threshold_negative": 1.25,
     "progress_reference": "running_best",
     "scale_observations": True,
+    "schedule": "fixed",
+    "validation_starts": 0,
+    "validation_top": 3,
 }
 """The evaluation settings of every Gymnasium problem, with their defaults."""
 PAPER_SETTINGS: dict[str, Any] = {
@@ -29,8 +32,11 @@ PAPER_SETTINGS: dict[str, Any] = {
     "progressive": True,
     "progress_threshold_negative": 1.2,
     "progress_reference": "previous_best",
+    "schedule": "fixed",
+    "validation_starts": 0,
 }
-"""The paper's: Eq. 13 as it writes it, on 5 scenarios."""
+"""The paper's: Eq. 13 as it writes it, on 5 fixed scenarios, the champion by training
+fitness (the paper validates nothing)."""
 RUN_OPTIONS = ("device", "threads")
 
 

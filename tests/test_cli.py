@@ -413,7 +413,7 @@ def test_any_gymnasium_env_id_runs(tmp_path: Path) -> None:
     assert out.returncode == 0, out.stderr
 
 
-def test_eval_plays_the_champion_on_fresh_seeds(tmp_path: Path) -> None:
+def test_eval_plays_the_champion_on_test_starts(tmp_path: Path) -> None:
     run_dir = tmp_path / "acro"
     assert (
         cli(
@@ -434,7 +434,7 @@ def test_eval_plays_the_champion_on_fresh_seeds(tmp_path: Path) -> None:
     gif = tmp_path / "episode.gif"
     out = cli("eval", run_dir, "--episodes", "4", "--render", gif)
     assert out.returncode == 0, out.stderr
-    assert "over 4 fresh episodes" in out.stdout and "mean" in out.stdout
+    assert "over 4 test starts" in out.stdout and "mean" in out.stdout
     assert gif.read_bytes()[:6] in (b"GIF87a", b"GIF89a")
 
 
@@ -499,15 +499,6 @@ def test_evaluation_settings_are_part_of_the_run_directory(tmp_path: Path) -> No
     (run_dir / "config.toml").write_text(old)
     run = _read_run(run_dir)
     assert run.settings["scenarios"] == 2 and run.settings["scale_observations"] is True
-
-
-def test_fresh_seeds_never_repeat_training_seeds() -> None:
-    from torchagent.cli import fresh_seeds
-
-    train = fresh_seeds([], 50, seed=3)
-    # The same generator seed would replay the training draws: all must be skipped.
-    again = fresh_seeds(train, 60, seed=3)
-    assert not set(again) & set(train) and len(set(again)) == 60
 
 
 def test_export_and_show(tmp_path: Path) -> None:

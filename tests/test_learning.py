@@ -6,11 +6,11 @@ reduced form of each.
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from problems.control import make_problem
 from torchagent.config import AgentConfig
+from torchagent.evaluation.seeds import held_out_seeds
 from torchagent.evolution import Agent
 
 
@@ -29,19 +29,8 @@ def cartpole_generations(seed: int, population: int = 100, limit: int = 20) -> i
     return None
 
 
-def fresh_seeds(train: list[int], n: int, seed: int) -> list[int]:
-    """``n`` episode seeds none of which the run trained on."""
-    rng = np.random.default_rng(seed)
-    out: list[int] = []
-    while len(out) < n:
-        s = int(rng.integers(0, 2**31 - 1))
-        if s not in train and s not in out:
-            out.append(s)
-    return out
-
-
 def acrobot_test_return(seed: int, population: int, generations: int) -> float:
-    """Mean return of the champion over 100 episodes with seeds never used in training,
+    """Mean return of the champion over 100 test starts (never trained or validated on),
     with the registry's evaluation for acrobot (every genome plays every scenario)."""
     problem = make_problem("Acrobot-v1", progressive=False)
     config = AgentConfig(population_size=population, generations=generations)
@@ -49,7 +38,7 @@ def acrobot_test_return(seed: int, population: int, generations: int) -> float:
     agent.run(generations)
     champion = agent.state.champion
     assert champion is not None
-    seeds = fresh_seeds(agent.state.problem_state["scenario_seeds"], 100, 10_000 + seed)
+    seeds = held_out_seeds(100, seed)
     return float(problem.episode_returns(champion, seeds).mean())
 
 
@@ -57,7 +46,7 @@ def test_cartpole_is_balanced_reduced() -> None:
     assert cartpole_generations(0, population=60, limit=10) is not None
 
 
-def test_acrobot_improves_on_fresh_seeds_reduced() -> None:
+def test_acrobot_improves_on_test_starts_reduced() -> None:
     # A random policy rarely swings up within 500 steps (returns near -500); ten
     # generations at population 60 already do much better on unseen starts.
     assert acrobot_test_return(0, population=60, generations=10) > -250.0

@@ -37,6 +37,18 @@ _ADDED_IN_2: dict[str, Any] = {
     "diversity_controlled": 0.0,
 }
 
+_ADDED_LATER: dict[str, Any] = {
+    "resampled": 0,
+    "samples": {},
+    "validated": None,
+    "validated_score": -float("inf"),
+    "validation_scores": {},
+    "validation_episodes": 0,
+    "validation_env_steps": 0,
+}
+"""Fields added to format 2 since it was first written (scenario schedules and validation,
+issue #12), at the values a run written without them had."""
+
 _PLAIN_FIELDS = (
     "n_inputs",
     "n_outputs",
@@ -63,6 +75,12 @@ _PLAIN_FIELDS = (
     "problem_settings",
     "new_evaluated",
     "timings",
+    "resampled",
+    "samples",
+    "validated_score",
+    "validation_scores",
+    "validation_episodes",
+    "validation_env_steps",
 )
 
 
@@ -74,6 +92,7 @@ def state_to_data(state: EvolutionState) -> dict[str, Any]:
     data["genomes"] = [g.to_dict() for g in state.genomes]
     data["champion"] = None if state.champion is None else state.champion.to_dict()
     data["seed_genome"] = None if state.seed_genome is None else state.seed_genome.to_dict()
+    data["validated"] = None if state.validated is None else state.validated.to_dict()
     data["registry"] = state.registry.to_state()
     data["rng"] = state.rng.bit_generator.state
     return data
@@ -94,6 +113,7 @@ def state_from_data(data: Any) -> EvolutionState:
             data["config"] = {**LEGACY, **data["config"]}
     elif fmt != FORMAT:
         raise ValueError(f"unsupported checkpoint format {fmt!r}; expected {FORMAT!r}")
+    data = {**_ADDED_LATER, **data}
     try:
         rng = np.random.default_rng(0)  # replaced by the saved state just below
         rng.bit_generator.state = data["rng"]
@@ -111,6 +131,8 @@ def state_from_data(data: Any) -> EvolutionState:
         state.champion = None if champion is None else Genome.from_dict(champion)
         seed_genome = data["seed_genome"]
         state.seed_genome = None if seed_genome is None else Genome.from_dict(seed_genome)
+        validated = data["validated"]
+        state.validated = None if validated is None else Genome.from_dict(validated)
     except KeyError as err:
         raise ValueError(f"checkpoint is missing the field {err.args[0]!r}") from None
     except (TypeError, AttributeError) as err:

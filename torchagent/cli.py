@@ -293,10 +293,17 @@ def _evolve(
             _draw_history(root)
     if result is None:
         raise RunStopped(root, agent.state.generation, target, interrupted=interrupt.requested)
-    champ = result.champion
+    champ, st = result.champion, agent.state
+    score = f"champion fitness {champ.fitness:.6g}"
+    if st.validated is not None:
+        starts = getattr(agent.problem, "validation_starts", 0)
+        score = (
+            f"champion: validation score {st.validated_score:.6g} over {starts} starts, "
+            f"training fitness {champ.fitness:.6g}"
+        )
     print(
-        f"{agent.state.generation} generations in {time.perf_counter() - start:.1f} s; "
-        f"champion fitness {champ.fitness:.6g} ({champ.num_hidden} hidden nodes, "
+        f"{st.generation} generations in {time.perf_counter() - start:.1f} s; "
+        f"{score} ({champ.num_hidden} hidden nodes, "
         f"{len(champ.edges)} edges); run directory {root}"
     )
 
@@ -459,6 +466,11 @@ def _read_run(root: Path) -> RunSettings:
         settings = {k: v for k, v in moved.items() if k in spec.settings}
     if "structural_rates" not in table:  # written before these fields: their legacy values
         table = {**LEGACY, **table}
+    if "schedule" not in settings:  # written before scenario schedules and validation
+        from torchagent.evaluation.episodic import LEGACY_SETTINGS
+
+        legacy = {k: v for k, v in LEGACY_SETTINGS.items() if k in spec.settings}
+        settings = {**legacy, **settings}
     try:
         settings = spec.check_settings(settings)
     except ValueError as err:
@@ -584,27 +596,12 @@ def _load_run(root: Path) -> tuple[RunSettings, EvolutionState, Genome]:
         found = "no readable checkpoint" if checkpoints.is_dir() else "no checkpoint yet"
         raise CLIError(f"{root}: {found} (best.pt, latest.pt, previous.pt)")
     if champion is None:
-        champion = state.champion
+        champion = state.run_champion
         if note:
             print(f"torchagent: warning: {note}; using checkpoints/{source}", file=sys.stderr)
     if champion is None:
         raise CLIError(f"{root}: the run has no champion yet")
     return run, state, champion
-
-
-def fresh_seeds(train: Sequence[int], n: int, seed: int) -> list[int]:
-    """``n`` distinct episode seeds, none of them among the training scenarios."""
-    import numpy as np
-
-    rng = np.random.default_rng(seed)
-    taken = {int(s) for s in train}
-    out: list[int] = []
-    while len(out) < n:
-        s = int(rng.integers(0, 2**31 - 1))
-        if s not in taken:
-            taken.add(s)
-            out.append(s)
-    return out
 
 
 def _best_initial(problem: Any, config: AgentConfig, seed: int) -> Any:
@@ -635,8 +632,9 @@ def cmd_eval(args: argparse.Namespace) -> None:
         return
     if args.episodes < 1:
         raise CLIError(f"--episodes must be >= 1, got {args.episodes}")
-    train = state.problem_state.get("scenario_seeds", [])
-    seeds = fresh_seeds(train, args.episodes, args.seed)
+    from torchagent.evaluation.seeds import held_out_seeds
+
+    seeds = held_out_seeds(args.episodes, args.seed)
     returns = problem.episode_returns(champion, seeds)
     if args.returns_file is not None:
         record = {"seeds": seeds, "returns": returns.tolist()}
@@ -645,8 +643,8 @@ def cmd_eval(args: argparse.Namespace) -> None:
         except OSError as err:
             raise CLIError(f"cannot write {args.returns_file}: {err}") from None
     print(
-        f"{spec.name}: champion over {len(seeds)} fresh episodes (seeds never used in "
-        f"training): mean {returns.mean():.4g}, std {returns.std():.4g}, "
+        f"{spec.name}: champion over {len(seeds)} test starts (seeds no run trains or "
+        f"validates on): mean {returns.mean():.4g}, std {returns.std():.4g}, "
         f"min {returns.min():.4g}, max {returns.max():.4g}"
     )
     if args.render is not None:

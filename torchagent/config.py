@@ -30,6 +30,9 @@ EVALUATION_SETTINGS = (
     "progress_threshold_negative",
     "progress_reference",
     "scale_observations",
+    "schedule",
+    "validation_starts",
+    "validation_top",
 )
 """Settings of the problem that scores genomes, not of the algorithm (they were AgentConfig
 fields before torchagent 0.2; naming one here gets an error that says where it went)."""

@@ -14,7 +14,14 @@ resumes through :mod:`torchagent.checkpoint`. Each generation is two evaluation 
   evaluated; then the two controllers update the tournament ratio (Eq. 6, 7, 9) and every
   mutation rate (Eq. 10, 11).
 
-Only genomes that are new (not unchanged copies) are evaluated.
+Only genomes that are new (not unchanged copies) are evaluated, except where the problem
+draws new scenarios for a generation (:func:`resample`, the fresh scenario schedule): then a
+``rescore`` round first scores every genome kept on the new scenarios, and a kept genome's
+fitness is the mean of its fitnesses over the generations it was scored in.
+
+Validation (:func:`validate`, where the problem has validation starts): after every
+generation the few best genomes are scored on starts that training never plays, and the
+best of them so far is the run's champion (:attr:`EvolutionState.run_champion`).
 """
 
 from __future__ import annotations
@@ -38,7 +45,7 @@ from torchagent.innovation import InnovationRegistry
 from torchagent.mutation import MutationRates, mutate
 from torchagent.parallel.executor import Executor, Playable
 from torchagent.problem import Evaluation, FitnessFn, Problem, problem_settings
-from torchagent.state import EvolutionState, fitness_of
+from torchagent.state import EvolutionState, fitness_of, genome_digest
 
 Stats = dict[str, Any]
 Callback = Callable[["Agent", Stats], None]
@@ -46,11 +53,17 @@ Callback = Callable[["Agent", Stats], None]
 
 @dataclass
 class RunResult:
-    """What :meth:`Agent.run` returns."""
+    """What :meth:`Agent.run` returns: ``champion`` is the run's champion (the best
+    validated genome where the problem validates, else the training champion)."""
 
     champion: Genome
     state: EvolutionState
     history: list[Stats]
+
+    @property
+    def training_champion(self) -> Genome:
+        """The genome of best training fitness (:attr:`EvolutionState.champion`)."""
+        return self.state.champion or self.champion
 
 
 class Agent:
@@ -139,17 +152,17 @@ class Agent:
                 f"outputs, the checkpoint {state.n_inputs} and {state.n_outputs}"
             )
         settings = problem_settings(problem)
-        if state.problem_settings and settings != state.problem_settings:
+        # A setting added after the run was recorded: the run had its legacy value.
+        legacy = dict(getattr(problem, "legacy_settings", None) or {})
+        recorded = {**legacy, **state.problem_settings} if state.problem_settings else {}
+        if recorded and settings != recorded:
             differ = sorted(
-                k
-                for k in set(settings) | set(state.problem_settings)
-                if settings.get(k) != state.problem_settings.get(k)
+                k for k in set(settings) | set(recorded) if settings.get(k) != recorded.get(k)
             )
             raise ValueError(
                 "the problem's evaluation settings differ from the run's: "
                 + ", ".join(
-                    f"{k} = {settings.get(k)!r} (the run: {state.problem_settings.get(k)!r})"
-                    for k in differ
+                    f"{k} = {settings.get(k)!r} (the run: {recorded.get(k)!r})" for k in differ
                 )
             )
         agent.state = state
@@ -197,7 +210,10 @@ class Agent:
 
     def step(self) -> Stats:
         """One full generation (both stages), evaluating with the agent's problem; the first
-        call also creates and evaluates the initial population."""
+        call also creates and evaluates the initial population. Before a generation the
+        problem may draw new scenarios (:func:`resample`); after it, the best genomes are
+        validated (:func:`validate`)."""
+        resample(self.state, self.problem)
         while True:
             genomes = self.ask()
             t0 = time.perf_counter()
@@ -206,6 +222,7 @@ class Agent:
             timings["evaluation"] = timings.get("evaluation", 0.0) + time.perf_counter() - t0
             stats = self.tell(ev)
             if stats is not None:
+                validate(self.state, self.problem, stats)
                 return stats
 
     def run(self, generations: int | None = None, callbacks: Iterable[Callback] = ()) -> RunResult:
@@ -224,10 +241,10 @@ class Agent:
             history.append(stats)
             for cb in cbs:
                 cb(self, stats)
-        champion = self.state.champion
+        champion = self.state.run_champion
         if champion is None:  # generations=0 on a fresh run: evaluate the start
             self.tell(self.evaluate(self.ask()))
-            champion = self.state.champion
+            champion = self.state.run_champion
         assert champion is not None
         return RunResult(champion, self.state, history)
 
@@ -250,23 +267,85 @@ def use_executor(problem: Problem | FitnessFn, executor: Executor) -> None:
     problem.executor = executor
 
 
+# ------------------------------------------------- scenarios and validation
+def resample(st: EvolutionState, problem: Problem | FitnessFn) -> bool:
+    """Before a generation after the first: ask the problem for the generation's scenarios
+    (its ``next_generation(rng, problem_state)``, if it has one). When it draws new ones the
+    next :func:`ask` is a ``rescore`` round: every genome of the population is scored again
+    and its fitness becomes the mean over the generations it has been scored in (a genome
+    new in the last generation was scored in one). Asks once per generation; returns whether
+    a rescore round follows. :meth:`Agent.step` calls it; an ask/tell loop over such a
+    problem calls it before each generation's first ``ask``."""
+    if st.phase != "stage1" or st.awaiting or st.resampled >= st.generation:
+        return st.phase == "rescore"
+    st.resampled = st.generation
+    hook = getattr(problem, "next_generation", None)
+    if callable(hook) and hook(st.rng, st.problem_state):
+        st.phase = "rescore"
+        return True
+    return False
+
+
+def validate(st: EvolutionState, problem: Problem | FitnessFn, stats: Stats | None = None) -> None:
+    """Score the ``validation_top`` best genomes of the population (by fitness, one per
+    network) on the problem's validation starts (its ``validate(genomes)``), those not
+    validated before, and make the best validated genome so far the run's champion
+    (:attr:`EvolutionState.validated`). Nothing happens for a problem without validation
+    (no ``validate`` or ``validation_starts = 0``). Adds ``validation/*`` entries (the best
+    score of this generation's top, the champion's score, how many were new) to ``stats``.
+    Uses no random draw: a run validates the same genomes with or without it."""
+    check = getattr(problem, "validate", None)
+    top = int(getattr(problem, "validation_top", 0) or 0)
+    if not callable(check) or int(getattr(problem, "validation_starts", 0) or 0) < 1 or top < 1:
+        return
+    t0 = time.perf_counter()
+    fit = st.fitness
+    candidates: dict[str, Genome] = {}
+    for i in np.argsort(-fit, kind="stable"):
+        if len(candidates) == top or not np.isfinite(fit[i]):
+            break
+        candidates.setdefault(genome_digest(st.genomes[i]), st.genomes[i])
+    new = [d for d in candidates if d not in st.validation_scores]
+    if new:
+        ev = check([candidates[d] for d in new])
+        for d, v in zip(new, ev.fitness, strict=True):
+            st.validation_scores[d] = -math.inf if math.isnan(v) else float(v)
+        st.validation_episodes += ev.episodes
+        st.validation_env_steps += ev.env_steps
+    for d, g in candidates.items():  # the first of equal scores, the fitter, wins
+        if st.validation_scores[d] > st.validated_score:
+            st.validated, st.validated_score = g, st.validation_scores[d]
+    alive = {genome_digest(g) for g in st.genomes}
+    st.validation_scores = {d: v for d, v in st.validation_scores.items() if d in alive}
+    if stats is not None:
+        scores = [st.validation_scores[d] for d in candidates]
+        stats["validation/best"] = max(scores) if scores else -math.inf
+        stats["validation/champion"] = st.validated_score
+        stats["validation/new"] = len(new)
+        stats["cost/validation_episodes"] = st.validation_episodes
+        stats["time/validation"] = time.perf_counter() - t0
+
+
 # ------------------------------------------------------------ ask / tell
 def ask(st: EvolutionState) -> list[Genome]:
-    """The genomes to evaluate next (those without a fitness), after performing the
-    reproduction step of the current phase. Calling it twice without ``tell`` returns
-    the same genomes."""
+    """The genomes to evaluate next (those without a fitness; in a ``rescore`` round, every
+    genome of the population), after performing the reproduction step of the current phase.
+    Calling it twice without ``tell`` returns the same genomes."""
     if not st.awaiting:
         t0 = time.perf_counter()
         phase = st.phase
         if phase == "init":
             _initialise(st)
+        elif phase == "rescore":
+            pass
         elif phase == "stage1":
+            st.resampled = st.generation  # the generation has begun: no new scenarios now
             _stage1(st)
         else:
             _stage2(st)
         st.timings[f"reproduce_{phase}"] = time.perf_counter() - t0
         st.awaiting = True
-    return _unevaluated(st.genomes)
+    return _pending(st)
 
 
 def tell(st: EvolutionState, fitnesses: Sequence[float] | Evaluation) -> Stats | None:
@@ -279,16 +358,18 @@ def tell(st: EvolutionState, fitnesses: Sequence[float] | Evaluation) -> Stats |
     """
     if not st.awaiting:
         raise RuntimeError("tell() called without a pending ask()")
-    pending = _unevaluated(st.genomes)
+    pending = _pending(st)
     ev = fitnesses if isinstance(fitnesses, Evaluation) else Evaluation(fitnesses)
-    values = [float(v) for v in ev.fitness]
+    values = [-math.inf if math.isnan(v) else float(v) for v in ev.fitness]
     if len(values) != len(pending):
         raise ValueError(f"expected {len(pending)} fitness values, got {len(values)}")
-    scored = {
-        id(g): g.with_fitness(-math.inf if math.isnan(v) else v)
-        for g, v in zip(pending, values, strict=True)
-    }
-    st.genomes = [scored[id(g)] if g.fitness is None else g for g in st.genomes]
+    if st.phase == "rescore":  # one genome per network was scored: all copies take it
+        values = _running_means(st, pending, values)
+        by_net = {genome_digest(g): g.with_fitness(v) for g, v in zip(pending, values, strict=True)}
+        st.genomes = [by_net[genome_digest(g)] for g in st.genomes]
+    else:
+        scored = {id(g): g.with_fitness(v) for g, v in zip(pending, values, strict=True)}
+        st.genomes = [scored.get(id(g), g) for g in st.genomes]
     st.evaluations += len(values)
     st.episodes += ev.episodes
     st.env_steps += ev.env_steps
@@ -299,6 +380,9 @@ def tell(st: EvolutionState, fitnesses: Sequence[float] | Evaluation) -> Stats |
     stats: Stats | None = None
     if phase == "init":
         _after_init(st)
+    elif phase == "rescore":
+        _update_champion(st)
+        st.phase = "stage1"
     elif phase == "stage1":
         st.phase = "stage2"
     else:
@@ -519,10 +603,28 @@ def _controlled_diversity(st: EvolutionState, vectors: np.ndarray) -> float:
 
 
 def _update_champion(st: EvolutionState) -> None:
+    """The best genome so far; once the scenarios have changed (a run that rescores), the
+    best of the current population, the one whose fitness is on today's scenarios."""
     fit = st.fitness
     best = int(np.argmax(fit))
-    if st.champion is None or fit[best] > fitness_of(st.champion):
+    rescored = bool(st.samples)  # set by the first rescore round, kept from then on
+    if st.champion is None or fit[best] > fitness_of(st.champion) or rescored:
         st.champion = st.genomes[best]
+
+
+def _running_means(st: EvolutionState, genomes: list[Genome], values: list[float]) -> list[float]:
+    """A rescore round's fitness: each genome's mean over the generations it has been
+    scored in (its old fitness counted ``samples`` times, a genome not listed once)."""
+    out, samples = [], {}
+    for g, v in zip(genomes, values, strict=True):
+        d = genome_digest(g)
+        n = st.samples.get(d, 1)
+        old = fitness_of(g)
+        mean = v if not math.isfinite(old) or not math.isfinite(v) else (old * n + v) / (n + 1)
+        out.append(mean)
+        samples[d] = n + 1
+    st.samples = samples  # the population's genomes only
+    return out
 
 
 def _stats(
@@ -567,6 +669,18 @@ def _stats(
     }
     st.new_evaluated = 0
     return stats
+
+
+def _pending(st: EvolutionState) -> list[Genome]:
+    """The genomes the current phase scores: in a rescore round one genome per network of
+    the population (copies are one network, whether or not they are one object: a checkpoint
+    does not keep which were), else the unevaluated ones."""
+    if st.phase != "rescore":
+        return _unevaluated(st.genomes)
+    first: dict[str, Genome] = {}
+    for g in st.genomes:
+        first.setdefault(genome_digest(g), g)
+    return list(first.values())
 
 
 def _unevaluated(genomes: Sequence[Genome]) -> list[Genome]:

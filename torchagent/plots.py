@@ -41,7 +41,8 @@ PANELS: list[tuple[str, str, list[tuple[str, str]]]] = [
             ("fitness/best", "best of generation"),
             ("fitness/best_so_far", "best so far"),
             ("fitness/mean", "mean"),
-            ("*validation/", "validation "),
+            ("validation/best", "validation: best of the generation's top"),
+            ("validation/champion", "validation: the champion"),
         ],
     ),
     (

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any, TextIO
 import numpy as np
 
 from torchagent.genome import Genome
+from torchagent.state import genome_digest
 
 if TYPE_CHECKING:
     from torch.utils.tensorboard import SummaryWriter
@@ -203,7 +204,7 @@ class TensorBoardLogger:
             writer.add_scalar(tag, value, step)
         if _due(step, self.histogram_every):
             self._write_histograms(state.genomes, step)
-        self._last_champion = state.champion
+        self._last_champion = state.run_champion
         self._last_step = step
         if _due(step, self.draw_every):
             self._draw_champion(step)
@@ -255,7 +256,7 @@ class TensorBoardLogger:
             raise ValueError(f"run settings named like config fields: {', '.join(clash)}")
         merged = {**self.run_settings, **config}
         values = {k: _hparam_value(v) for k, v in merged.items() if v is not None}
-        validation = [t for t in stats if t.startswith("validation/")]
+        validation = [t for t in stats if t.startswith("validation/") and t != "validation/new"]
         metrics = dict.fromkeys([*HPARAM_METRICS, *validation])
         experiment, start, _ = hparams_summaries(values, metrics)
         self._file_writer().add_summary(experiment, step)
@@ -370,14 +371,16 @@ class RunDirectory:
     generation, the one it replaces kept as ``checkpoints/previous.pt`` (so a damaged
     latest.pt costs one generation: ``torchagent resume`` falls back to it);
     ``checkpoints/best.pt``, ``champion.json`` and ``champion.pt`` (TorchScript) when the
-    champion improves; a row of ``history.csv``. A resumed run appends to the history with
-    the columns it has. Every file is written atomically (temp file, then rename)."""
+    run's champion changes (:attr:`~torchagent.state.EvolutionState.run_champion`: the best
+    validated genome where the run validates, else the training champion); a row of
+    ``history.csv``. A resumed run appends to the history with the columns it has. Every
+    file is written atomically (temp file, then rename)."""
 
     def __init__(self, root: Path) -> None:
         self.root = root
         self.checkpoints = root / "checkpoints"
         self.history = root / "history.csv"
-        self._best = -math.inf
+        self._written: str | None = None
         self._columns: list[str] | None = None
         if self.history.exists():
             with self.history.open() as fh:
@@ -390,16 +393,14 @@ class RunDirectory:
             # A rename: whatever happens next, one of the two names holds a whole checkpoint.
             os.replace(latest, self.checkpoints / "previous.pt")
         agent.save(latest)
-        champion = agent.state.champion
-        improved = (
-            champion is not None
-            and champion.fitness is not None
-            and (champion.fitness > self._best or not (self.root / "champion.pt").exists())
+        champion = agent.state.run_champion
+        changed = champion is not None and (
+            genome_digest(champion) != self._written or not (self.root / "champion.pt").exists()
         )
-        if improved and champion is not None and champion.fitness is not None:
+        if changed and champion is not None:
             from torchagent.export import export_torchscript
 
-            self._best = champion.fitness
+            self._written = genome_digest(champion)
             agent.save(self.checkpoints / "best.pt")
             champion.save(self.root / "champion.json")
             export_torchscript(champion, self.root / "champion.pt")
@@ -416,7 +417,8 @@ class RunDirectory:
 
 
 class Progress:
-    """A tqdm bar over generations: best and mean fitness, diversity."""
+    """A tqdm bar over generations: best and mean fitness, the champion's validation score
+    where the run validates, diversity."""
 
     def __init__(self, total: int, done: int, enabled: bool) -> None:
         from tqdm import tqdm
@@ -424,11 +426,13 @@ class Progress:
         self.bar = tqdm(total=total, initial=done, unit="gen", disable=not enabled)
 
     def __call__(self, agent: Agent, stats: Stats) -> None:
-        self.bar.set_postfix(
-            best=f"{stats['fitness/best_so_far']:.4g}",
-            mean=f"{stats['fitness/mean']:.4g}",
-            D=f"{stats['diversity/mst']:.4g}",
-        )
+        shown = {
+            "best": f"{stats['fitness/best_so_far']:.4g}",
+            "mean": f"{stats['fitness/mean']:.4g}",
+        }
+        if "validation/champion" in stats:
+            shown["val"] = f"{stats['validation/champion']:.4g}"
+        self.bar.set_postfix(**shown, D=f"{stats['diversity/mst']:.4g}")
         self.bar.update(1)
 
     def close(self) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -13,7 +14,7 @@ from torchagent.genome import Genome
 from torchagent.innovation import InnovationRegistry
 from torchagent.mutation import MutationRates
 
-Phase = Literal["init", "stage1", "stage2"]
+Phase = Literal["init", "rescore", "stage1", "stage2"]
 
 
 @dataclass
@@ -39,7 +40,20 @@ class EvolutionState:
             the reference of the size-invariant D_t; diversity: the last raw D_t (Eq. 6);
             diversity_controlled: the last D_t as Eq. 9 saw it (0 before D_0 is set).
         best_history, mean_history: f_be and f_av of every generation (Eq. 10).
-        champion: the best genome found so far.
+        champion: the training champion: the genome of best fitness found so far (with a
+            problem whose scenarios change every generation, the best of the current
+            population, whose fitnesses are on the same scenarios).
+        resampled: the last generation after which the problem was asked for new scenarios
+            (:func:`torchagent.evolution.resample`) or the next generation began (its first
+            ``ask``), whichever came first: the problem is asked once per generation.
+        samples: how many generations' scenarios each kept genome's fitness averages, by
+            :func:`genome_digest` (genomes not listed: 1).
+        validated, validated_score: the genome with the best validation score so far and
+            that score (None and -inf until a generation is validated; the run's champion,
+            :attr:`run_champion`).
+        validation_scores: the validation score of every genome of the population that has
+            one, by :func:`genome_digest` (so that none is validated twice).
+        validation_episodes, validation_env_steps: what validation cost.
         registry: the run's innovation numbers.
         rng: the run's generator; every random draw goes through it.
         evaluations, episodes, env_steps: cost counters.
@@ -83,6 +97,27 @@ class EvolutionState:
     seed_genome: Genome | None = None
     new_evaluated: int = 0
     timings: dict[str, float] = field(default_factory=dict)
+    resampled: int = 0
+    samples: dict[str, int] = field(default_factory=dict)
+    validated: Genome | None = None
+    validated_score: float = -math.inf
+    validation_scores: dict[str, float] = field(default_factory=dict)
+    validation_episodes: int = 0
+    validation_env_steps: int = 0
+
+    @property
+    def run_champion(self) -> Genome | None:
+        """The run's champion: the validated champion when the run validates, else the
+        training champion."""
+        return self.validated if self.validated is not None else self.champion
+
+    @property
+    def champion_score(self) -> float:
+        """What :attr:`run_champion` is ranked by: its validation score when the run
+        validates, else its fitness (-inf before there is one)."""
+        if self.validated is not None:
+            return self.validated_score
+        return -math.inf if self.champion is None else fitness_of(self.champion)
 
     @property
     def fitness(self) -> np.ndarray:
@@ -92,6 +127,12 @@ class EvolutionState:
     def mutation_rates(self) -> MutationRates:
         """The rates the operators use now (:meth:`MutationRates.of`)."""
         return MutationRates.of(self.config, self.rates)
+
+
+def genome_digest(g: Genome) -> str:
+    """A short stable name of a genome's network (its structure key: nodes, their
+    properties, edges and weights), the same in every process."""
+    return hashlib.blake2b(repr(g.structure_key()).encode(), digest_size=12).hexdigest()
 
 
 def fitness_of(g: Genome) -> float:

@@ -14,6 +14,7 @@ from gymnasium import spaces
 from torchagent._jit import max_threads
 from torchagent.evaluation.progressive import passes, progressive_fitness
 from torchagent.evaluation.rollout import Rollout, rollout
+from torchagent.evaluation.seeds import training_seeds, validation_seeds
 from torchagent.evaluation.spaces import ActionMap, ObservationScaler
 from torchagent.genome import Genome
 from torchagent.nn.population import PopulationNet
@@ -23,6 +24,12 @@ from torchagent.problem import EnvFactory, Evaluation
 BOX2D_ENTRY_POINT = "gymnasium.envs.box2d"
 """Where Gymnasium's Box2D envs live (LunarLander, BipedalWalker): the tasks whose episodes
 are long and stepped in Python, where worker processes and progress bars pay."""
+
+
+SCHEDULES = ("fixed", "fresh")
+"""The scenario schedules: the paper's fixed scenarios, or new ones every generation."""
+LEGACY_SETTINGS: dict[str, Any] = {"schedule": "fixed", "validation_starts": 0, "validation_top": 3}
+"""Settings added after runs were recorded without them, at the values those runs had."""
 
 
 def is_box2d(entry_point: object) -> bool:
@@ -43,19 +50,34 @@ class EpisodicProblem:
     them (``config.toml``'s ``[problem]`` table and the checkpoint), and resuming with a
     problem built with other settings is refused.
 
-    ``scenarios`` (N_s) reset seeds are drawn once per run from the run's generator and kept
-    in the run's problem state (so in every checkpoint). Progressive mode: every genome
-    plays scenario 1; after scenario j a genome goes on to scenario j + 1 only if its reward
-    passes :func:`passes` against F*_j. With ``progress_reference = "previous_best"`` F*_j
-    is as Eq. 13 writes it, "the reward accumulated by the previous best genome in the j-th
-    scenario": the rewards of the best genome evaluated before this evaluation (the
-    champion, which elitism keeps in the population; a scenario it did not play sets no
-    bar), and in a run's first evaluation, which has no previous best, the best reward
-    reached on scenario j so far in it. With ``"running_best"`` (the default until the
-    paper's form has been benchmarked, issue #11) F*_j is the best reward any genome has
-    reached on scenario j in the run, this evaluation included (stricter). Each scenario of an
-    evaluation (every genome still in) runs as one batch. Full mode (``progressive=False``)
-    plays every scenario, all in one batch. Fitness: :func:`progressive_fitness`.
+    ``scenarios`` (N_s) training seeds are drawn from the run's generator and kept in the
+    run's problem state (so in every checkpoint): once per run with ``schedule = "fixed"``
+    (the paper's scenarios), afresh at the start of every generation after the first with
+    ``schedule = "fresh"`` (:meth:`next_generation`; the engine then scores every genome it
+    keeps on the new scenarios too, its fitness the mean over the generations it has been
+    scored in, :func:`torchagent.evolution.ask`). Training, validation and test seeds are
+    disjoint ranges (:mod:`torchagent.evaluation.seeds`).
+
+    Validation (``validation_starts`` > 0): after every generation the engine scores the
+    ``validation_top`` best genomes by fitness that it has not validated before on the
+    fixed validation starts (:meth:`validate`, the mean return), and the genome with the best
+    validation score so far is the run's champion
+    (:attr:`~torchagent.state.EvolutionState.run_champion`).
+
+    Progressive mode: every genome plays scenario 1; after scenario j a genome goes on to
+    scenario j + 1 only if its reward passes :func:`passes` against F*_j. With
+    ``progress_reference = "previous_best"`` F*_j is as Eq. 13 writes it, "the reward
+    accumulated by the previous best genome in the j-th scenario": the rewards of the best
+    genome evaluated before this evaluation (the champion, which elitism keeps in the
+    population; a scenario it did not play sets no bar), and in a run's first evaluation,
+    which has no previous best, the best reward reached on scenario j so far in it. With
+    ``"running_best"`` (the default until the paper's form has been benchmarked, issue #11)
+    F*_j is the best reward any genome has reached on scenario j in the run, this evaluation
+    included (stricter). Each scenario of an evaluation (every genome still in) runs as one
+    batch. Full mode (``progressive=False``) plays every scenario, all in one batch.
+    Fitness: :func:`progressive_fitness`. With the fresh schedule the references start again
+    with each generation's scenarios: its first evaluation (the rescore round) follows the
+    first-evaluation rule.
 
     Args:
         make_env: builds a batched env of a given number of copies.
@@ -89,6 +111,10 @@ class EpisodicProblem:
             ones, such as the Box2D tasks); off by default.
         compact: let :func:`rollout` stop computing genomes whose episodes have all
             ended (the same fitnesses, less work; off only to measure the difference).
+        schedule: ``"fixed"`` (one set of N_s scenarios for the whole run, the paper's) or
+            ``"fresh"`` (N_s new scenarios every generation).
+        validation_starts: validation starts per validated genome; 0 switches validation off.
+        validation_top: how many of each generation's best genomes are validated; >= 1.
         scale_observations: map each observation dimension with finite bounds to [-1, 1]
             (:class:`ObservationScaler`); False feeds the raw observations (better where the
             bounds are far wider than the values, as LunarLander's). Part of the champion's
@@ -119,10 +145,24 @@ class EpisodicProblem:
         progress: bool = False,
         compact: bool = True,
         scale_observations: bool = True,
+        schedule: str = "fixed",
+        validation_starts: int = 0,
+        validation_top: int = 3,
     ) -> None:
         integer = isinstance(scenarios, (int, np.integer)) and not isinstance(scenarios, bool)
         if not integer or scenarios < 1:
             raise ValueError(f"scenarios must be an integer >= 1, got {scenarios!r}")
+        if schedule not in SCHEDULES:
+            raise ValueError(f"schedule must be 'fixed' or 'fresh', got {schedule!r}")
+        counts = {"validation_starts": validation_starts, "validation_top": validation_top}
+        for key, value in counts.items():
+            least = 0 if key == "validation_starts" else 1
+            whole = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+            if not whole or value < least:
+                raise ValueError(f"{key} must be an integer >= {least}, got {value!r}")
+        self.schedule = schedule
+        self.validation_starts = int(validation_starts)
+        self.validation_top = int(validation_top)
         flags = {"progressive": progressive, "scale_observations": scale_observations}
         for flag, value in flags.items():
             if not isinstance(value, bool):
@@ -190,17 +230,57 @@ class EpisodicProblem:
             "progress_threshold_negative": self.progress_threshold_negative,
             "progress_reference": self.progress_reference,
             "scale_observations": self.scale_observations,
+            "schedule": self.schedule,
+            "validation_starts": self.validation_starts,
+            "validation_top": self.validation_top,
         }
+
+    legacy_settings = LEGACY_SETTINGS
+    """What a run recorded before a setting existed had of it (compared on resume)."""
 
     def scenario_seeds(self, rng: np.random.Generator, state: dict[str, Any]) -> list[int]:
         """The run's N_s scenario seeds, drawn from ``rng`` on first use."""
         seeds = state.get("scenario_seeds")
         if seeds is None or len(seeds) != self.scenarios:
-            seeds = [int(s) for s in rng.integers(0, 2**31 - 1, self.scenarios)]
-            state["scenario_seeds"] = seeds
-            state["best_rewards"] = [-math.inf] * self.scenarios
-            state.pop("best_fitness", None)
+            seeds = self._draw(rng, state)
         return list(seeds)
+
+    def _draw(self, rng: np.random.Generator, state: dict[str, Any]) -> list[int]:
+        """New training scenarios; Eq. 13's references start again."""
+        seeds = training_seeds(rng, self.scenarios)
+        state["scenario_seeds"] = seeds
+        state["best_rewards"] = [-math.inf] * self.scenarios
+        state.pop("best_fitness", None)
+        return seeds
+
+    def next_generation(self, rng: np.random.Generator, state: dict[str, Any]) -> bool:
+        """Called by the engine before each generation after the first: with the fresh
+        schedule, draw the generation's N_s scenarios and return True (every kept genome
+        must be scored again); with the fixed one, draw nothing and return False."""
+        if self.schedule != "fresh":
+            return False
+        self._draw(rng, state)
+        return True
+
+    def validate(self, genomes: Sequence[Genome]) -> Evaluation:
+        """Each genome's mean return over the validation starts
+        (:func:`~torchagent.evaluation.seeds.validation_seeds`), in one batch; -inf for a
+        genome with a non-finite episode.
+
+        Raises:
+            ValueError: validation is off (``validation_starts = 0``).
+        """
+        if self.validation_starts < 1:
+            raise ValueError(f"{self.name}: validation is off (validation_starts = 0)")
+        if not genomes:
+            return Evaluation([])
+        seeds = validation_seeds(self.validation_starts)
+        out = self.executor.play(self, list(genomes), seeds)
+        returns = out.returns.reshape(len(genomes), len(seeds))
+        with np.errstate(invalid="ignore"):
+            means = returns.mean(axis=1)
+        means = np.where(np.isfinite(means), means, -math.inf)
+        return Evaluation(means.tolist(), episodes=returns.size, env_steps=out.env_steps)
 
     def _play(self, genomes: Sequence[Genome], seeds: Sequence[int]) -> Rollout:
         """Every genome on every seed: rows genome-major, ``len(seeds)`` rows per genome."""

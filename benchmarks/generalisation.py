@@ -1,0 +1,80 @@
+"""Which evaluation settings give champions that hold on unseen starts (issue #12): for each
+problem, variants of the scenario schedule, the scenario count, validation and the
+controllers' preset, over seeds, at the problem's population and generations.
+
+Each row: training fitness of the training champion; the run's champion (the validated one,
+where the run validates) on 100 test starts; the training champion on the same test starts;
+wall time. Runs are JSON files under ``benchmarks/results/generalisation/`` (reused when
+present and made with today's settings, :mod:`_runs`); the table goes to
+``benchmarks/results/generalisation.md``.
+
+Run: ``python benchmarks/generalisation.py acrobot [--seeds 0 1 2 3 4] [--variants a b]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _runs import RESULTS, mean_std, run  # noqa: E402
+
+VARIANTS: dict[str, tuple[str | None, dict[str, Any]]] = {
+    "fixed": (None, {"schedule": "fixed", "validation_starts": 0}),
+    "fixed+val": (None, {"schedule": "fixed", "validation_starts": 50}),
+    "fresh+val": (None, {"schedule": "fresh", "validation_starts": 50}),
+    "fresh10+val": (None, {"schedule": "fresh", "scenarios": 10, "validation_starts": 50}),
+    "long_run fixed+val": ("long_run", {"schedule": "fixed", "validation_starts": 50}),
+    "long_run fresh+val": ("long_run", {"schedule": "fresh", "validation_starts": 50}),
+}
+"""Name: (preset, changed settings)."""
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("problem")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    args = parser.parse_args()
+    rows = []
+    for name in args.variants:
+        preset, changes = VARIANTS[name]
+        records = []
+        for seed in args.seeds:
+            r = run("generalisation", args.problem, seed, changes, preset=preset)
+            print(
+                f"{args.problem} {name} seed {seed}: train {r['train_fitness']:.1f} "
+                f"test {r['test_mean']:.1f} (training champion "
+                f"{r['training_champion_test_mean']:.1f}) {r['seconds']:.0f} s",
+                flush=True,
+            )
+            records.append(r)
+        rows.append((name, records))
+    lines = [
+        f"# {args.problem}: evaluation settings against the test score (seeds {args.seeds})",
+        "",
+        "| variant | training fitness | champion, 100 test starts | every seed | "
+        "training champion, test | wall time (s) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, records in rows:
+        tests = [r["test_mean"] for r in records]
+        lines.append(
+            f"| {name} | {mean_std([r['train_fitness'] for r in records])} | "
+            f"{mean_std(tests)} | {', '.join(f'{t:.1f}' for t in tests)} | "
+            f"{mean_std([r['training_champion_test_mean'] for r in records])} | "
+            f"{np.mean([r['seconds'] for r in records]):.0f} |"
+        )
+    out = RESULTS / f"generalisation-{args.problem}.md"
+    out.write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

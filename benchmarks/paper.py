@@ -1,0 +1,193 @@
+"""The paper's Table I, reproduced (the ``paper`` preset) and beaten (the defaults of
+``torchagent run PROBLEM``), with the paper's rows beside ours (issue #12).
+
+Per problem and preset, over seeds (the paper preset: 10 seeds for MountainCarContinuous and
+Acrobot, 5 for LunarLander, 3 for BipedalWalker; the defaults: 5, 5, 5 and 3, CartPole 5):
+the champion's training fitness, its mean return over 100 test starts (starts no run trains
+or validates on; mean and spread over seeds, and the worst seed), episodes, env steps and
+wall time per run. Every run is a small JSON file under ``benchmarks/results/table1/``,
+committed, and skipped when present and made with today's settings (:mod:`_runs`), so the
+table grows across sessions: several hours of compute on 2 cores in all. The table is
+rebuilt from whatever files exist: ``benchmarks/results/table1.md``, and the learning curves
+(median and range over seeds of the run champion's score) in
+``benchmarks/results/table1.png``.
+
+Run: ``python benchmarks/paper.py [--problems acrobot ...] [--presets paper default]
+[--minutes M] [--table-only]``. ``--minutes`` starts no new run after M minutes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _runs import RESULTS, mean_std, run, run_name  # noqa: E402
+
+FOLDER = "table1"
+PROBLEMS = ("mountain_car", "acrobot", "lunar_lander", "bipedal_walker", "cartpole")
+SEEDS = {
+    "paper": {"mountain_car": 10, "acrobot": 10, "lunar_lander": 5, "bipedal_walker": 3},
+    "default": {
+        "mountain_car": 5,
+        "acrobot": 5,
+        "lunar_lander": 5,
+        "bipedal_walker": 3,
+        "cartpole": 5,
+    },
+}
+"""Seeds per preset and problem (seeds 0 .. n-1); a problem missing from a preset is not run."""
+PAPER_ROWS: dict[str, list[tuple[str, str, str]]] = {
+    "mountain_car": [
+        ("AGENT (the paper)", "99.25 +- 0.14", "22,027 +- 775"),
+        ("Random Weight Guessing", "96.1", "200,000"),
+        ("NEAT (PyTorch)", "65.07 +- 42.64", "17,887 +- 8,932"),
+        ("Adaptive HyperNEAT", "99.24 +- 0.05", "6,790 +- 794"),
+    ],
+    "acrobot": [
+        ("AGENT (the paper)", "-65.20 +- 3.56", "47,346 +- 1,917"),
+        ("Adaptive Memory Replay", "~ -75.0", "1,000"),
+        ("NEAT (PyTorch)", "-119.64 +- 1.57", "100,143 +- 87"),
+        ("Adaptive HyperNEAT", "-67.00 +- 2.79", "11,180 +- 518"),
+    ],
+    "lunar_lander": [
+        ("AGENT (the paper)", "86.69 +- 18.28", "43,339 +- 438"),
+        ("SARSA", "~ 200", "40,000"),
+        ("NEAT (PyTorch)", "10.63 +- 11.02", "99,980 +- 52"),
+        ("Adaptive HyperNEAT", "0.92 +- 47.98", "10,899 +- 435"),
+    ],
+    "bipedal_walker": [
+        ("AGENT (the paper)", "4.5 +- 0.25", "23,955 +- 543"),
+        ("P3O", "~ 250", ">= 6250"),
+        ("NEAT", "~ 6.75", ">= 6250"),
+        ("Adaptive HyperNEAT", "1.62 +- 2.80", "10,646 +- 252"),
+    ],
+}
+"""The paper's Table I: (method, best reward, episodes). The paper's rewards are training
+fitness (the best genome's score on its 5 scenarios), not held-out scores."""
+
+
+def _preset(name: str) -> str | None:
+    return None if name == "default" else name
+
+
+def recorded(problem: str, preset: str) -> list[dict[str, Any]]:
+    """The records of ``problem`` under ``preset`` that exist, by seed (no run is made)."""
+    import json
+
+    out = []
+    tag = {} if preset == "default" else {"preset": preset}
+    for seed in range(SEEDS[preset].get(problem, 0)):
+        path = RESULTS / FOLDER / f"{run_name(problem, seed, tag)}.json"
+        if path.is_file():
+            out.append(json.loads(path.read_text()))
+    return out
+
+
+def table(problems: list[str]) -> str:
+    lines = [
+        "# The paper's Table I beside torchagent's (benchmarks/paper.py)",
+        "",
+        "Training fitness: the training champion's Eq. 13 score on its scenarios (what the",
+        "paper reports). Test: the run champion's mean return over 100 test starts, seeds that",
+        "no run trains or validates on (mean +- std over seeds, and the worst seed). Rows of the",
+        "paper are quoted from its Table I.",
+        "",
+    ]
+    for problem in problems:
+        lines += [
+            f"## {problem}",
+            "",
+            "| method | runs | training fitness | test (100 starts) | worst seed | episodes | "
+            "env steps | wall time (s) |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for preset in ("paper", "default"):
+            records = recorded(problem, preset)
+            planned = SEEDS[preset].get(problem, 0)
+            if not planned:
+                continue
+            if not records:
+                lines.append(f"| torchagent, {preset} preset | 0 / {planned} | | | | | | |")
+                continue
+            tests = [r["test_mean"] for r in records]
+            lines.append(
+                f"| torchagent, {preset} preset | {len(records)} / {planned} | "
+                f"{mean_std([r['train_fitness'] for r in records])} | {mean_std(tests)} | "
+                f"{min(tests):.1f} | {np.mean([r['episodes'] for r in records]):,.0f} | "
+                f"{np.mean([r['env_steps'] for r in records]):,.0f} | "
+                f"{np.mean([r['seconds'] for r in records]):.0f} |"
+            )
+        for method, reward, episodes in PAPER_ROWS.get(problem, []):
+            lines.append(f"| {method} | | {reward} | | | {episodes} | | |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def curves(problems: list[str], path: Path) -> None:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4.2 * len(problems), 3.6), layout="constrained")
+    for ax, problem in zip(fig.subplots(1, len(problems), squeeze=False)[0], problems, strict=True):
+        for preset, colour in (("paper", "#1f77b4"), ("default", "#d62728")):
+            records = recorded(problem, preset)
+            if not records:
+                continue
+            for key, style in (("fitness/best_so_far", "-"), ("validation/champion", "--")):
+                rows = [r["curves"].get(key) for r in records]
+                if not all(rows) or len({len(x) for x in rows}) != 1:
+                    continue
+                a = np.asarray(rows, dtype=np.float64)
+                if np.isnan(a).all():
+                    continue
+                g = np.arange(1, a.shape[1] + 1)
+                label = f"{preset}: {'training' if key.startswith('fitness') else 'validation'}"
+                ax.plot(g, np.nanmedian(a, axis=0), style, color=colour, label=label)
+                low, high = np.nanmin(a, axis=0), np.nanmax(a, axis=0)
+                ax.fill_between(g, low, high, color=colour, alpha=0.15)
+        ax.set_title(problem)
+        ax.set_xlabel("generation")
+        ax.set_ylabel("champion's score (median, range over seeds)")
+        if ax.lines:
+            ax.legend(fontsize=7)
+    fig.savefig(path, dpi=110)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--problems", nargs="+", default=list(PROBLEMS), choices=PROBLEMS)
+    parser.add_argument("--presets", nargs="+", default=["paper", "default"], choices=list(SEEDS))
+    parser.add_argument("--minutes", type=float, default=None, help="start no run after this")
+    parser.add_argument("--table-only", action="store_true", help="rebuild the table, run nothing")
+    args = parser.parse_args()
+    start = time.perf_counter()
+    todo = [
+        (problem, preset, seed)
+        for problem in args.problems
+        for preset in args.presets
+        for seed in range(SEEDS[preset].get(problem, 0))
+    ]
+    for problem, preset, seed in [] if args.table_only else todo:
+        if args.minutes is not None and time.perf_counter() - start > 60 * args.minutes:
+            print(f"{args.minutes} minutes are up: no new run")
+            break
+        r = run(FOLDER, problem, seed, preset=_preset(preset))
+        print(
+            f"{problem} {preset} seed {seed}: train {r['train_fitness']:.2f} "
+            f"test {r.get('test_mean', float('nan')):.2f} {r['seconds']:.0f} s",
+            flush=True,
+        )
+    shown = list(PROBLEMS)
+    (RESULTS / "table1.md").write_text(table(shown) + "\n")
+    curves(shown, RESULTS / "table1.png")
+    print(f"wrote {RESULTS / 'table1.md'} and {RESULTS / 'table1.png'}")
+
+
+if __name__ == "__main__":
+    main()
