@@ -8,11 +8,13 @@
   99.0 / 99.1.
 
 Every run uses the defaults of ``torchagent run PROBLEM`` but the setting it ablates, and
-reports the champion's training fitness and its mean over 100 starts never used in
-training (mean +- std over seeds). Runs are JSON files under ``benchmarks/results/records/``,
-reused when present (the runs at every default are ``benchmarks/controllers.py``'s too).
-The tables go
-to ``benchmarks/results/ablations.md`` and a picture to ``benchmarks/results/ablations.png``.
+reports the training champion's fitness and the run champion's mean over 100 test starts
+(:mod:`_runs`; mean +- std over seeds). Runs are JSON files under
+``benchmarks/results/records/``, reused when present and made with today's defaults (the
+runs at every default are ``benchmarks/controllers.py``'s too). The tables go to
+``benchmarks/results/ablations.md`` and a picture to ``benchmarks/results/ablations.png``.
+The committed Table II was measured before the test starts had their own seed range: its
+"unseen" starts were 100 training-range seeds the runs never trained on.
 
 Run: ``python benchmarks/ablations.py [--seeds 0 1 ...] [--tables 2 3]``.
 """
@@ -51,7 +53,7 @@ PAPER3 = {
 def table2(seeds: list[int]) -> tuple[list[str], dict[str, list[dict[str, Any]]]]:
     runs = {name: [run("records", "acrobot", s, ch) for s in seeds] for name, ch in TABLE2.items()}
     lines = [
-        "| Acrobot-v1 | training fitness | 100 unseen starts | the paper |",
+        "| Acrobot-v1 | training fitness | 100 test starts | the paper |",
         "|---|---|---|---|",
     ]
     for name, records in runs.items():
@@ -64,7 +66,7 @@ def table2(seeds: list[int]) -> tuple[list[str], dict[str, list[dict[str, Any]]]
 
 def table3(seeds: list[int]) -> tuple[list[str], dict[str, list[dict[str, Any]]]]:
     lines = [
-        "| problem | memory on: training | on: unseen | memory off: training | off: unseen "
+        "| problem | memory on: training | on: test | memory off: training | off: test "
         "| the paper (on / off) |",
         "|---|---|---|---|---|---|",
     ]
@@ -99,7 +101,7 @@ def draw(groups: dict[str, list[dict[str, Any]]], png: Path) -> None:
         ax.set_xticks(range(len(names)), [n.removeprefix(problem).strip() for n in names])
         ax.tick_params(axis="x", labelrotation=20)
         ax.set(title=problem, ylabel="return per episode")
-        ax.legend(["training fitness", "mean over 100 unseen starts"])
+        ax.legend(["training fitness", "mean over 100 test starts"])
     fig.tight_layout()
     fig.savefig(png, dpi=90)
     plt.close(fig)

@@ -9,7 +9,7 @@ median and the range over seeds of: best and mean fitness, the tournament ratio 
 as the controller sees them), and the mean nodes and edges per genome; and prints, per run,
 the figures the controllers are judged by: the largest final rate over its start, mean
 nodes at the last generation over the first, the share of generations the ratio sat at a
-bound, the champion's training fitness and its mean over 100 unseen starts.
+bound, the champion's training fitness and its mean over 100 test starts.
 
 Each run is a JSON file under ``benchmarks/results/records/`` (made once, reused; shared with
 ``benchmarks/ablations.py``).

@@ -29,6 +29,11 @@ VARIANTS: dict[str, tuple[str | None, dict[str, Any]]] = {
     "fixed+val": (None, {"schedule": "fixed", "validation_starts": 50}),
     "fresh+val": (None, {"schedule": "fresh", "validation_starts": 50}),
     "fresh10+val": (None, {"schedule": "fresh", "scenarios": 10, "validation_starts": 50}),
+    "fresh+val100": (None, {"schedule": "fresh", "validation_starts": 100, "validation_top": 5}),
+    "fresh10+val100": (
+        None,
+        {"schedule": "fresh", "scenarios": 10, "validation_starts": 100, "validation_top": 5},
+    ),
     "long_run fixed+val": ("long_run", {"schedule": "fixed", "validation_starts": 50}),
     "long_run fresh+val": ("long_run", {"schedule": "fresh", "validation_starts": 50}),
 }

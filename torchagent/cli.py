@@ -729,6 +729,9 @@ def _export_policy(
         "seed": run.seed,
         "generation": state.generation,
     }
+    if state.validated is not None:  # the champion was chosen on validation starts
+        metadata["validation_score"] = state.validated_score
+        metadata["validation_starts"] = run.settings.get("validation_starts")
     return export_policy(champion, problem, out, format=format, metadata=metadata)  # type: ignore[arg-type]
 
 
