@@ -22,8 +22,12 @@ EPISODIC_SETTINGS: dict[str, Any] = {
     "progress_threshold_negative": 1.25,
     "progress_reference": "running_best",
     "scale_observations": True,
-    "schedule": "fixed",
-    "validation_starts": 0,
+    # Held-out scores (issue #12, benchmarks/README.md): new scenarios every generation and
+    # the champion chosen on 50 validation starts. On Acrobot, seeds 0-4, the champions'
+    # mean over 100 test starts: -81.9 against -90.9 with the paper's fixed scenarios and
+    # the training champion (-85.8 with fixed scenarios and validation).
+    "schedule": "fresh",
+    "validation_starts": 50,
     "validation_top": 3,
 }
 """The evaluation settings of every Gymnasium problem, with their defaults."""

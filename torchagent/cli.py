@@ -6,8 +6,9 @@ A run directory explains itself::
     RUN_DIR/config.toml            [run] problem and seed, [problem] its evaluation
                                    settings, [config] the resolved AgentConfig
     RUN_DIR/checkpoints/latest.pt  the whole EvolutionState after the last generation
-    RUN_DIR/checkpoints/best.pt    the state when the best champion so far was found
-    RUN_DIR/champion.json          the champion genome (DESIGN.md genome format)
+    RUN_DIR/checkpoints/best.pt    the state when the run's champion last changed
+    RUN_DIR/champion.json          the run's champion (DESIGN.md genome format): the best
+                                   on the validation starts where the run validates
     RUN_DIR/champion.pt            the champion as TorchScript (torch.jit.load, no torchagent)
     RUN_DIR/tensorboard/           TensorBoard event files (tensorboard --logdir RUN_DIR)
     RUN_DIR/history.csv            one row of statistics per generation
@@ -826,10 +827,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_worker_options(resume)
     resume.set_defaults(func=cmd_resume)
 
-    ev = sub.add_parser("eval", help="the champion on fresh episodes: mean and std")
+    ev = sub.add_parser("eval", help="the champion on test starts: mean and std")
     ev.add_argument("run_dir", type=Path)
-    ev.add_argument("--episodes", type=int, default=100, help="fresh episodes (default 100)")
-    ev.add_argument("--seed", type=int, default=1, help="seed of the fresh episode seeds")
+    ev.add_argument("--episodes", type=int, default=100, help="test starts (default 100)")
+    ev.add_argument("--seed", type=int, default=1, help="which test starts (a seed of their draw)")
     ev.add_argument("--render", type=Path, metavar="GIF", help="write one episode as a GIF")
     ev.add_argument(
         "--returns-file",
