@@ -12,8 +12,13 @@ rebuilt from whatever files exist: ``benchmarks/results/table1.md``, and the lea
 (median and range over seeds of the run champion's score) in
 ``benchmarks/results/table1.png``.
 
-Run: ``python benchmarks/paper.py [--problems acrobot ...] [--presets paper default]
-[--minutes M] [--table-only]``. ``--minutes`` starts no new run after M minutes.
+neat-python's rows (``neat-python`` among the presets): :mod:`neat_bridge`, at the paper
+preset's population and generations, every genome on the same 5 fixed scenarios without
+Eq. 13 (as the paper ran NEAT), its best genome on the same test starts; 5 seeds for
+MountainCarContinuous, Acrobot and LunarLander.
+
+Run: ``python benchmarks/paper.py [--problems acrobot ...] [--presets paper default
+neat-python] [--minutes M] [--table-only]``. ``--minutes`` starts no new run after M minutes.
 """
 
 from __future__ import annotations
@@ -29,6 +34,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _runs import RESULTS, mean_std, run, run_name  # noqa: E402
+
+NEAT_SEEDS = {"mountain_car": 5, "acrobot": 5, "lunar_lander": 5}
+"""neat-python's runs: seeds 0 .. n-1 per problem."""
+NEAT_SETTINGS = {"progressive": False, "schedule": "fixed", "validation_starts": 0}
+"""How neat-python's genomes are scored: the paper's NEAT comparison played every genome on
+all 5 fixed scenarios, without Eq. 13 ("without this allowance NEAT performance was very
+poor"), and neat has no validation step."""
 
 FOLDER = "table1"
 PROBLEMS = ("mountain_car", "acrobot", "lunar_lander", "bipedal_walker", "cartpole")
@@ -90,6 +102,71 @@ def recorded(problem: str, preset: str) -> list[dict[str, Any]]:
     return out
 
 
+def neat_path(problem: str, seed: int) -> Path:
+    return RESULTS / FOLDER / f"neat-python-{problem}-seed{seed}.json"
+
+
+def neat_run(problem: str, seed: int) -> dict[str, Any]:
+    """neat-python on ``problem`` at the paper preset's population and generations, its
+    genomes played by torchagent's evaluator (:mod:`neat_bridge`), the best genome tested on
+    the 100 test starts of the AGENT runs of the same seed; from its file when that exists
+    and was made with today's settings."""
+    import json
+
+    from neat_bridge import CONFIG_TEXT, neat_config, run_neat
+
+    from torchagent import registry
+    from torchagent.evaluation import EpisodicProblem
+    from torchagent.evaluation.seeds import held_out_seeds
+
+    spec = registry.get(problem)
+    base, settings = spec.preset("paper")
+    settings = spec.check_settings({**settings, **NEAT_SETTINGS})
+    population, generations = int(base["population_size"]), int(base["generations"])
+    path = neat_path(problem, seed)
+    if path.is_file():
+        old = json.loads(path.read_text())
+        if old.get("settings") == settings and old.get("neat_config") == CONFIG_TEXT:
+            return dict(old)
+    built = spec.build(settings)
+    assert isinstance(built, EpisodicProblem)
+    config = neat_config(built.n_inputs, built.n_outputs, population)
+    result = run_neat(built, config, generations, seed)
+    returns = built.episode_returns(result.genome, held_out_seeds(100, seed))
+    record = {
+        "problem": problem,
+        "seed": seed,
+        "settings": settings,
+        "neat_config": CONFIG_TEXT,
+        "population": population,
+        "generations": result.generations,
+        "train_fitness": result.fitness,
+        "test_mean": float(np.mean(returns)),
+        "test_std": float(np.std(returns)),
+        "episodes": result.episodes,
+        "env_steps": result.env_steps,
+        "seconds": result.seconds,
+        "champion": result.genome.to_dict(),
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.with_suffix(".tmp").write_text(json.dumps(record))
+    path.with_suffix(".tmp").replace(path)
+    return record
+
+
+def _row(name: str, records: list[dict[str, Any]], planned: int) -> str:
+    if not records:
+        return f"| {name} | 0 / {planned} | | | | | | |"
+    tests = [r["test_mean"] for r in records]
+    return (
+        f"| {name} | {len(records)} / {planned} | "
+        f"{mean_std([r['train_fitness'] for r in records])} | {mean_std(tests)} | "
+        f"{min(tests):.1f} | {np.mean([r['episodes'] for r in records]):,.0f} | "
+        f"{np.mean([r['env_steps'] for r in records]):,.0f} | "
+        f"{np.mean([r['seconds'] for r in records]):.0f} |"
+    )
+
+
 def table(problems: list[str]) -> str:
     lines = [
         "# The paper's Table I beside torchagent's (benchmarks/paper.py)",
@@ -113,17 +190,14 @@ def table(problems: list[str]) -> str:
             planned = SEEDS[preset].get(problem, 0)
             if not planned:
                 continue
-            if not records:
-                lines.append(f"| torchagent, {preset} preset | 0 / {planned} | | | | | | |")
-                continue
-            tests = [r["test_mean"] for r in records]
-            lines.append(
-                f"| torchagent, {preset} preset | {len(records)} / {planned} | "
-                f"{mean_std([r['train_fitness'] for r in records])} | {mean_std(tests)} | "
-                f"{min(tests):.1f} | {np.mean([r['episodes'] for r in records]):,.0f} | "
-                f"{np.mean([r['env_steps'] for r in records]):,.0f} | "
-                f"{np.mean([r['seconds'] for r in records]):.0f} |"
-            )
+            lines.append(_row(f"torchagent, {preset} preset", records, planned))
+        if problem in NEAT_SEEDS:
+            import json
+
+            paths = [neat_path(problem, s) for s in range(NEAT_SEEDS[problem])]
+            done = [json.loads(p.read_text()) for p in paths if p.is_file()]
+            name = "neat-python 2.0 (its XOR example's settings), the paper preset's budget"
+            lines.append(_row(name, done, NEAT_SEEDS[problem]))
         for method, reward, episodes in PAPER_ROWS.get(problem, []):
             lines.append(f"| {method} | | {reward} | | | {episodes} | | |")
         lines.append("")
@@ -162,7 +236,12 @@ def curves(problems: list[str], path: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--problems", nargs="+", default=list(PROBLEMS), choices=PROBLEMS)
-    parser.add_argument("--presets", nargs="+", default=["paper", "default"], choices=list(SEEDS))
+    parser.add_argument(
+        "--presets",
+        nargs="+",
+        default=["paper", "default", "neat-python"],
+        choices=[*SEEDS, "neat-python"],
+    )
     parser.add_argument("--minutes", type=float, default=None, help="start no run after this")
     parser.add_argument("--table-only", action="store_true", help="rebuild the table, run nothing")
     args = parser.parse_args()
@@ -171,13 +250,23 @@ def main() -> None:
         (problem, preset, seed)
         for problem in args.problems
         for preset in args.presets
+        if preset in SEEDS
         for seed in range(SEEDS[preset].get(problem, 0))
+    ]
+    todo += [
+        (problem, "neat-python", seed)
+        for problem in args.problems
+        if "neat-python" in args.presets
+        for seed in range(NEAT_SEEDS.get(problem, 0))
     ]
     for problem, preset, seed in [] if args.table_only else todo:
         if args.minutes is not None and time.perf_counter() - start > 60 * args.minutes:
             print(f"{args.minutes} minutes are up: no new run")
             break
-        r = run(FOLDER, problem, seed, preset=_preset(preset))
+        if preset == "neat-python":
+            r = neat_run(problem, seed)
+        else:
+            r = run(FOLDER, problem, seed, preset=_preset(preset))
         print(
             f"{problem} {preset} seed {seed}: train {r['train_fitness']:.2f} "
             f"test {r.get('test_mean', float('nan')):.2f} {r['seconds']:.0f} s",

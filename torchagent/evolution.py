@@ -293,7 +293,7 @@ def validate(st: EvolutionState, problem: Problem | FitnessFn, stats: Stats | No
     (:attr:`EvolutionState.validated`). Nothing happens for a problem without validation
     (no ``validate`` or ``validation_starts = 0``). Adds ``validation/*`` entries (the best
     score of this generation's top, the champion's score, how many were new) to ``stats``.
-    Uses no random draw: a run validates the same genomes with or without it."""
+    Draws nothing from the run's generator: a run evolves the same with or without it."""
     check = getattr(problem, "validate", None)
     top = int(getattr(problem, "validation_top", 0) or 0)
     if not callable(check) or int(getattr(problem, "validation_starts", 0) or 0) < 1 or top < 1:
