@@ -34,6 +34,11 @@ VARIANTS: dict[str, tuple[str | None, dict[str, Any]]] = {
         None,
         {"schedule": "fresh", "scenarios": 10, "validation_starts": 100, "validation_top": 5},
     ),
+    "full fresh+val": (None, {"progressive": False, "schedule": "fresh", "validation_starts": 50}),
+    "fresh10+val pop100": (
+        None,
+        {"schedule": "fresh", "scenarios": 10, "validation_starts": 50, "population_size": 100},
+    ),
     "long_run fixed+val": ("long_run", {"schedule": "fixed", "validation_starts": 50}),
     "long_run fresh+val": ("long_run", {"schedule": "fresh", "validation_starts": 50}),
 }

@@ -158,10 +158,12 @@ def _row(name: str, records: list[dict[str, Any]], planned: int) -> str:
     if not records:
         return f"| {name} | 0 / {planned} | | | | | | |"
     tests = [r["test_mean"] for r in records]
+    validation = np.mean([r.get("validation_episodes", 0) for r in records])
+    validated = f" + {validation:,.0f} validation" if validation else ""
     return (
         f"| {name} | {len(records)} / {planned} | "
         f"{mean_std([r['train_fitness'] for r in records])} | {mean_std(tests)} | "
-        f"{min(tests):.1f} | {np.mean([r['episodes'] for r in records]):,.0f} | "
+        f"{min(tests):.1f} | {np.mean([r['episodes'] for r in records]):,.0f}{validated} | "
         f"{np.mean([r['env_steps'] for r in records]):,.0f} | "
         f"{np.mean([r['seconds'] for r in records]):.0f} |"
     )
@@ -173,8 +175,10 @@ def table(problems: list[str]) -> str:
         "",
         "Training fitness: the training champion's Eq. 13 score on its scenarios (what the",
         "paper reports). Test: the run champion's mean return over 100 test starts, seeds that",
-        "no run trains or validates on (mean +- std over seeds, and the worst seed). Rows of the",
-        "paper are quoted from its Table I.",
+        "no run trains or validates on (mean +- std over seeds, and the worst seed). Episodes:",
+        "training episodes per run (+ validation episodes where the run validates); neat-python",
+        "plays every genome on all 5 scenarios, as the paper ran NEAT. Wall times were measured",
+        "with other jobs on the 2 cores at times. Rows of the paper are quoted from its Table I.",
         "",
     ]
     for problem in problems:
@@ -230,6 +234,8 @@ def curves(problems: list[str], path: Path) -> None:
         ax.set_ylabel("champion's score (median, range over seeds)")
         if ax.lines:
             ax.legend(fontsize=7)
+        else:
+            ax.text(0.5, 0.5, "no runs yet", ha="center", va="center", transform=ax.transAxes)
     fig.savefig(path, dpi=110)
 
 

@@ -23,9 +23,10 @@ EPISODIC_SETTINGS: dict[str, Any] = {
     "progress_reference": "running_best",
     "scale_observations": True,
     # Held-out scores (issue #12, benchmarks/README.md): new scenarios every generation and
-    # the champion chosen on 50 validation starts. On Acrobot, seeds 0-4, the champions'
-    # mean over 100 test starts: -81.9 against -90.9 with the paper's fixed scenarios and
-    # the training champion (-85.8 with fixed scenarios and validation).
+    # the champion chosen on 50 validation starts. Mean over 100 test starts, seeds 0-4,
+    # against the paper's fixed scenarios and the training champion: Acrobot (5 scenarios)
+    # -81.9 against -90.9, MountainCarContinuous 76.4 against 69.0, CartPole 499.6 against
+    # 498.1, LunarLander seed 0 121.7 against -109.
     "schedule": "fresh",
     "validation_starts": 50,
     "validation_top": 3,
@@ -87,8 +88,10 @@ def env_spec(
 # Where a paper benchmark's default differs from the paper's own settings, and why.
 _PAPER_OVERRIDES: dict[str, dict[str, Any]] = {
     # Full evaluation: with rewards < 0, one lucky first episode decides too much; the
-    # champions of full runs do better on unseen starts (benchmarks/README.md).
-    "acrobot": {"progressive": False},
+    # champions of full runs do better on unseen starts (benchmarks/README.md). 10 fresh
+    # scenarios a generation: on 100 test starts, seeds 0-4, -76.7 on average, every seed
+    # >= -81 (5 scenarios: -81.9, two seeds below -85), about 2 minutes a run on 2 cores.
+    "acrobot": {"progressive": False, "scenarios": 10},
     # Raw observations: LunarLander's bounds (+-10 for the velocities, +-2 pi for the
     # angle) are far wider than its values, so scaling them to [-1, 1] shrinks most
     # inputs to ~0.1 (benchmarks/README.md has the figures).
