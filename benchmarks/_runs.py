@@ -78,18 +78,11 @@ def run(
     spec = registry.get(problem)
     tag = {**changes, **({"preset": preset} if preset else {})}
     path = RESULTS / folder / f"{run_name(problem, seed, tag)}.json"
-    config_fields = {f for f in AgentConfig().to_dict()}
-    base, defaults = spec.preset(preset or "default")
-    settings = spec.check_settings(
-        {**defaults, **{k: v for k, v in changes.items() if k not in config_fields}}
-    )
-    config = AgentConfig.from_dict(
-        {**base, **{k: changes[k] for k in changes if k in config_fields}}
-    )
+    config, settings = expected(problem, changes, preset)
+    old = current(path, config, settings)
+    if old is not None:
+        return old
     if path.is_file():
-        old = dict(json.loads(path.read_text()))
-        if old.get("config") == config.to_dict() and old.get("settings") == settings:
-            return old
         print(f"{path.name}: recorded with other settings (the defaults changed): run again")
     problem_obj = spec.build(settings)
     agent = Agent(problem_obj, config, seed=seed)
@@ -132,6 +125,33 @@ def run(
     tmp.write_text(json.dumps(record))
     tmp.replace(path)
     return record
+
+
+def expected(
+    problem: str, changes: Mapping[str, Any], preset: str | None = None
+) -> tuple[AgentConfig, dict[str, Any]]:
+    """The config and the evaluation settings a run of ``problem`` with ``changes`` (under
+    ``preset``) has today."""
+    spec = registry.get(problem)
+    config_fields = set(AgentConfig().to_dict())
+    base, defaults = spec.preset(preset or "default")
+    settings = spec.check_settings(
+        {**defaults, **{k: v for k, v in changes.items() if k not in config_fields}}
+    )
+    config = AgentConfig.from_dict(
+        {**base, **{k: changes[k] for k in changes if k in config_fields}}
+    )
+    return config, settings
+
+
+def current(path: Path, config: AgentConfig, settings: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The record at ``path`` if it exists and was made with this config and these settings."""
+    if not path.is_file():
+        return None
+    old = dict(json.loads(path.read_text()))
+    if old.get("config") == config.to_dict() and old.get("settings") == dict(settings):
+        return old
+    return None
 
 
 def _plain(value: Any) -> float:

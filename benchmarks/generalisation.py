@@ -8,12 +8,19 @@ wall time. Runs are JSON files under ``benchmarks/results/generalisation/`` (reu
 present and made with today's settings, :mod:`_runs`); the table goes to
 ``benchmarks/results/generalisation.md``.
 
-Run: ``python benchmarks/generalisation.py acrobot [--seeds 0 1 2 3 4] [--variants a b]``.
+A variant names what it changes from the defaults of the day it ran: when the defaults
+change, its records no longer match and a plain run makes them again, while
+``--table-only`` tabulates the records as they are, each row saying the settings its records
+were made with.
+
+Run: ``python benchmarks/generalisation.py acrobot [--seeds 0 1 2 3 4] [--variants a b]
+[--table-only]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -22,7 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _runs import RESULTS, mean_std, run  # noqa: E402
+from _runs import RESULTS, mean_std, run, run_name  # noqa: E402
 
 VARIANTS: dict[str, tuple[str | None, dict[str, Any]]] = {
     "fixed": (None, {"schedule": "fixed", "validation_starts": 0}),
@@ -50,13 +57,25 @@ def main() -> None:
     parser.add_argument("problem")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument(
+        "--table-only",
+        action="store_true",
+        help="tabulate the records that exist, as recorded (made with the defaults of their day)",
+    )
     args = parser.parse_args()
     rows = []
     for name in args.variants:
         preset, changes = VARIANTS[name]
         records = []
         for seed in args.seeds:
-            r = run("generalisation", args.problem, seed, changes, preset=preset)
+            if args.table_only:
+                tag = {**changes, **({"preset": preset} if preset else {})}
+                path = RESULTS / "generalisation" / f"{run_name(args.problem, seed, tag)}.json"
+                if not path.is_file():
+                    continue
+                r = json.loads(path.read_text())
+            else:
+                r = run("generalisation", args.problem, seed, changes, preset=preset)
             print(
                 f"{args.problem} {name} seed {seed}: train {r['train_fitness']:.1f} "
                 f"test {r['test_mean']:.1f} (training champion "
@@ -64,18 +83,22 @@ def main() -> None:
                 flush=True,
             )
             records.append(r)
-        rows.append((name, records))
+        if records:
+            rows.append((name, records))
     lines = [
         f"# {args.problem}: evaluation settings against the test score (seeds {args.seeds})",
         "",
-        "| variant | training fitness | champion, 100 test starts | every seed | "
+        "Each row says the settings its records were made with (read from the records).",
+        "",
+        "| variant | as recorded | training fitness | champion, 100 test starts | every seed | "
         "training champion, test | wall time (s) |",
-        "|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|",
     ]
     for name, records in rows:
         tests = [r["test_mean"] for r in records]
         lines.append(
-            f"| {name} | {mean_std([r['train_fitness'] for r in records])} | "
+            f"| {name} | {_described(records[0])} | "
+            f"{mean_std([r['train_fitness'] for r in records])} | "
             f"{mean_std(tests)} | {', '.join(f'{t:.1f}' for t in tests)} | "
             f"{mean_std([r['training_champion_test_mean'] for r in records])} | "
             f"{np.mean([r['seconds'] for r in records]):.0f} |"
@@ -84,6 +107,19 @@ def main() -> None:
     out.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     print(f"wrote {out}")
+
+
+def _described(record: dict[str, Any]) -> str:
+    """The settings that tell the variants apart, from a record."""
+    st, cf = record["settings"], record["config"]
+    evaluation = "progressive" if st["progressive"] else "full"
+    validation = (
+        f"validation {st['validation_starts']}" if st["validation_starts"] else "no validation"
+    )
+    return (
+        f"{st['scenarios']} {st['schedule']} scenarios, {evaluation}, {validation}, "
+        f"population {cf['population_size']}"
+    )
 
 
 if __name__ == "__main__":

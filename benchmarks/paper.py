@@ -33,7 +33,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _runs import RESULTS, mean_std, run, run_name  # noqa: E402
+from _runs import RESULTS, current, expected, mean_std, run, run_name  # noqa: E402
 
 NEAT_SEEDS = {"mountain_car": 5, "acrobot": 5, "lunar_lander": 5}
 """neat-python's runs: seeds 0 .. n-1 per problem."""
@@ -90,15 +90,17 @@ def _preset(name: str) -> str | None:
 
 
 def recorded(problem: str, preset: str) -> list[dict[str, Any]]:
-    """The records of ``problem`` under ``preset`` that exist, by seed (no run is made)."""
-    import json
-
+    """The records of ``problem`` under ``preset`` that exist and were made with today's
+    settings, by seed (no run is made; a stale record is left out)."""
     out = []
     tag = {} if preset == "default" else {"preset": preset}
+    config, settings = expected(problem, {}, _preset(preset))
     for seed in range(SEEDS[preset].get(problem, 0)):
-        path = RESULTS / FOLDER / f"{run_name(problem, seed, tag)}.json"
-        if path.is_file():
-            out.append(json.loads(path.read_text()))
+        record = current(
+            RESULTS / FOLDER / f"{run_name(problem, seed, tag)}.json", config, settings
+        )
+        if record is not None:
+            out.append(record)
     return out
 
 

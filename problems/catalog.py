@@ -25,8 +25,8 @@ EPISODIC_SETTINGS: dict[str, Any] = {
     # Held-out scores (issue #12, benchmarks/README.md): new scenarios every generation and
     # the champion chosen on 50 validation starts. Mean over 100 test starts, seeds 0-4,
     # against the paper's fixed scenarios and the training champion: Acrobot (5 scenarios)
-    # -81.9 against -90.9, MountainCarContinuous 76.4 against 69.0, CartPole 499.6 against
-    # 498.1, LunarLander seed 0 121.7 against -109.
+    # -81.9 against -90.9, MountainCarContinuous (progressive) 76.4 against 69.0, CartPole
+    # 499.6 against 498.1, LunarLander seed 0 121.7 against -109.
     "schedule": "fresh",
     "validation_starts": 50,
     "validation_top": 3,
@@ -92,6 +92,12 @@ _PAPER_OVERRIDES: dict[str, dict[str, Any]] = {
     # scenarios a generation: on 100 test starts, seeds 0-4, -76.7 on average, every seed
     # >= -81 (5 scenarios: -81.9, two seeds below -85), about 2 minutes a run on 2 cores.
     "acrobot": {"progressive": False, "scenarios": 10},
+    # Full evaluation here too: on 100 test starts, seeds 0-4, 93.9, 95.8, 96.9, 95.8, 94.9
+    # (mean 95.4) against 96.9, 96.8, 97.6, 90.8, 0.0 progressive (seed 4 kept the
+    # do-nothing optimum), and about 96 s a run against 238 s: the progressive rounds play
+    # few rows each, and the numpy MountainCarContinuous step costs the same for 50 rows
+    # as for 250.
+    "mountain_car": {"progressive": False},
     # Raw observations: LunarLander's bounds (+-10 for the velocities, +-2 pi for the
     # angle) are far wider than its values, so scaling them to [-1, 1] shrinks most
     # inputs to ~0.1 (benchmarks/README.md has the figures).
