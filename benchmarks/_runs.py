@@ -26,6 +26,7 @@ from torchagent.config import AgentConfig
 from torchagent.evaluation import EpisodicProblem
 from torchagent.evaluation.seeds import held_out_seeds
 from torchagent.evolution import Agent
+from torchagent.genome import atomic_write_text
 
 RESULTS = Path(__file__).resolve().parent / "results"
 CURVES = (
@@ -77,7 +78,7 @@ def run(
     changes = dict(changes or {})
     spec = registry.get(problem)
     tag = {**changes, **({"preset": preset} if preset else {})}
-    path = RESULTS / folder / f"{run_name(problem, seed, tag)}.json"
+    path = record_path(folder, problem, seed, changes, preset)
     config, settings = expected(problem, changes, preset)
     old = current(path, config, settings)
     if old is not None:
@@ -120,10 +121,25 @@ def run(
         record["training_champion_test_mean"] = float(
             np.mean(problem_obj.episode_returns(trained, seeds))
         )
+    return save(path, record)
+
+
+def record_path(
+    folder: str,
+    problem: str,
+    seed: int,
+    changes: Mapping[str, Any] | None = None,
+    preset: str | None = None,
+) -> Path:
+    """Where the record of a run lies (:func:`run_name` of its changes and preset)."""
+    tag = {**(changes or {}), **({"preset": preset} if preset else {})}
+    return RESULTS / folder / f"{run_name(problem, seed, tag)}.json"
+
+
+def save(path: Path, record: dict[str, Any]) -> dict[str, Any]:
+    """Write ``record`` to ``path`` atomically; returns it."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(record))
-    tmp.replace(path)
+    atomic_write_text(path, json.dumps(record))
     return record
 
 

@@ -29,7 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _runs import RESULTS, mean_std, run, run_name  # noqa: E402
+from _runs import RESULTS, mean_std, record_path, run  # noqa: E402
 
 VARIANTS: dict[str, tuple[str | None, dict[str, Any]]] = {
     "fixed": (None, {"schedule": "fixed", "validation_starts": 0}),
@@ -69,8 +69,7 @@ def main() -> None:
         records = []
         for seed in args.seeds:
             if args.table_only:
-                tag = {**changes, **({"preset": preset} if preset else {})}
-                path = RESULTS / "generalisation" / f"{run_name(args.problem, seed, tag)}.json"
+                path = record_path("generalisation", args.problem, seed, changes, preset)
                 if not path.is_file():
                     continue
                 r = json.loads(path.read_text())

@@ -33,7 +33,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _runs import RESULTS, current, expected, mean_std, run, run_name  # noqa: E402
+from _runs import RESULTS, current, expected, mean_std, record_path, run, save  # noqa: E402
 
 NEAT_SEEDS = {"mountain_car": 5, "acrobot": 5, "lunar_lander": 5}
 """neat-python's runs: seeds 0 .. n-1 per problem."""
@@ -92,20 +92,39 @@ def _preset(name: str) -> str | None:
 def recorded(problem: str, preset: str) -> list[dict[str, Any]]:
     """The records of ``problem`` under ``preset`` that exist and were made with today's
     settings, by seed (no run is made; a stale record is left out)."""
-    out = []
-    tag = {} if preset == "default" else {"preset": preset}
     config, settings = expected(problem, {}, _preset(preset))
-    for seed in range(SEEDS[preset].get(problem, 0)):
-        record = current(
-            RESULTS / FOLDER / f"{run_name(problem, seed, tag)}.json", config, settings
-        )
-        if record is not None:
-            out.append(record)
-    return out
+    found = (
+        current(record_path(FOLDER, problem, seed, preset=_preset(preset)), config, settings)
+        for seed in range(SEEDS[preset].get(problem, 0))
+    )
+    return [r for r in found if r is not None]
 
 
 def neat_path(problem: str, seed: int) -> Path:
     return RESULTS / FOLDER / f"neat-python-{problem}-seed{seed}.json"
+
+
+def _neat_settings(problem: str) -> dict[str, Any]:
+    """The evaluation settings neat-python's genomes are scored with on ``problem``."""
+    from torchagent import registry
+
+    spec = registry.get(problem)
+    return spec.check_settings({**spec.preset("paper")[1], **NEAT_SETTINGS})
+
+
+def neat_recorded(problem: str, seed: int) -> dict[str, Any] | None:
+    """neat-python's record of ``problem`` and ``seed`` if it exists and was made with
+    today's settings and neat config."""
+    import json
+
+    from neat_bridge import CONFIG_TEXT
+
+    path = neat_path(problem, seed)
+    if not path.is_file():
+        return None
+    old = dict(json.loads(path.read_text()))
+    same = old.get("settings") == _neat_settings(problem)
+    return old if same and old.get("neat_config") == CONFIG_TEXT else None
 
 
 def neat_run(problem: str, seed: int) -> dict[str, Any]:
@@ -113,23 +132,19 @@ def neat_run(problem: str, seed: int) -> dict[str, Any]:
     genomes played by torchagent's evaluator (:mod:`neat_bridge`), the best genome tested on
     the 100 test starts of the AGENT runs of the same seed; from its file when that exists
     and was made with today's settings."""
-    import json
-
     from neat_bridge import CONFIG_TEXT, neat_config, run_neat
 
     from torchagent import registry
     from torchagent.evaluation import EpisodicProblem
     from torchagent.evaluation.seeds import held_out_seeds
 
+    old = neat_recorded(problem, seed)
+    if old is not None:
+        return old
     spec = registry.get(problem)
-    base, settings = spec.preset("paper")
-    settings = spec.check_settings({**settings, **NEAT_SETTINGS})
+    base = spec.preset("paper")[0]
+    settings = _neat_settings(problem)
     population, generations = int(base["population_size"]), int(base["generations"])
-    path = neat_path(problem, seed)
-    if path.is_file():
-        old = json.loads(path.read_text())
-        if old.get("settings") == settings and old.get("neat_config") == CONFIG_TEXT:
-            return dict(old)
     built = spec.build(settings)
     assert isinstance(built, EpisodicProblem)
     config = neat_config(built.n_inputs, built.n_outputs, population)
@@ -150,10 +165,7 @@ def neat_run(problem: str, seed: int) -> dict[str, Any]:
         "seconds": result.seconds,
         "champion": result.genome.to_dict(),
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.with_suffix(".tmp").write_text(json.dumps(record))
-    path.with_suffix(".tmp").replace(path)
-    return record
+    return save(neat_path(problem, seed), record)
 
 
 def _row(name: str, records: list[dict[str, Any]], planned: int) -> str:
@@ -198,10 +210,8 @@ def table(problems: list[str]) -> str:
                 continue
             lines.append(_row(f"torchagent, {preset} preset", records, planned))
         if problem in NEAT_SEEDS:
-            import json
-
-            paths = [neat_path(problem, s) for s in range(NEAT_SEEDS[problem])]
-            done = [json.loads(p.read_text()) for p in paths if p.is_file()]
+            found = (neat_recorded(problem, s) for s in range(NEAT_SEEDS[problem]))
+            done = [r for r in found if r is not None]
             name = "neat-python 2.0 (its XOR example's settings), the paper preset's budget"
             lines.append(_row(name, done, NEAT_SEEDS[problem]))
         for method, reward, episodes in PAPER_ROWS.get(problem, []):

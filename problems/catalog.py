@@ -95,8 +95,8 @@ _PAPER_OVERRIDES: dict[str, dict[str, Any]] = {
     # Full evaluation here too: on 100 test starts, seeds 0-4, 93.9, 95.8, 96.9, 95.8, 94.9
     # (mean 95.4) against 96.9, 96.8, 97.6, 90.8, 0.0 progressive (seed 4 kept the
     # do-nothing optimum), and about 96 s a run against 238 s: the progressive rounds play
-    # few rows each, and the numpy MountainCarContinuous step costs the same for 50 rows
-    # as for 250.
+    # few rows each, and the numpy MountainCarContinuous step costs 128 us a call on 50
+    # rows against 200 us on 250 (benchmarks/README.md).
     "mountain_car": {"progressive": False},
     # Raw observations: LunarLander's bounds (+-10 for the velocities, +-2 pi for the
     # angle) are far wider than its values, so scaling them to [-1, 1] shrinks most

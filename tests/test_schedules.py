@@ -18,7 +18,6 @@ from torchagent.evaluation import seeds as seedsets
 from torchagent.evolution import Agent, resample, validate
 from torchagent.genome import Genome
 from torchagent.problem import Evaluation
-from torchagent.state import genome_digest
 
 
 def weight_sum(g: Genome) -> float:
@@ -42,7 +41,7 @@ class Rounds:
     def evaluate(self, genomes: Any, rng: Any, state: dict[str, Any]) -> Evaluation:
         r = state.setdefault("round", 0)
         out = [weight_sum(g) + 0.3 * math.sin(7 * r + len(g.edges)) for g in genomes]
-        self.log += [(genome_digest(g), r, v) for g, v in zip(genomes, out, strict=True)]
+        self.log += [(g.digest(), r, v) for g, v in zip(genomes, out, strict=True)]
         return Evaluation(out, episodes=len(genomes))
 
     def next_generation(self, rng: np.random.Generator, state: dict[str, Any]) -> bool:
@@ -56,8 +55,8 @@ class Rounds:
         first = self.n_inputs + 1
         out = [sum(e.weight for e in g.edges.values() if e.target == first) for g in genomes]
         for g, v in zip(genomes, out, strict=True):
-            self.validated.append(genome_digest(g))
-            self.scores[genome_digest(g)] = v
+            self.validated.append(g.digest())
+            self.scores[g.digest()] = v
         return Evaluation(out, episodes=len(genomes))
 
 
@@ -93,6 +92,38 @@ def test_seeds_above_2_31_start_gymnasium_episodes_as_the_compiled_envs_do() -> 
     for i, s in enumerate(seeds):
         ref, _ = gymnasium.make("Acrobot-v1").reset(seed=s)
         np.testing.assert_array_equal(ours[i], ref)
+
+
+def test_a_genome_digest_names_its_network_in_every_process(tmp_path: Path) -> None:
+    import dataclasses
+    import os
+    import subprocess
+    import sys
+
+    agent = Agent(Rounds(), config(population_size=6), seed=1)
+    g = max(agent.ask(), key=lambda x: len(x.edges))
+    again = Genome.from_json(g.to_json())  # another object, the same network
+    assert again is not g and again.digest() == g.digest() == g.with_fitness(3.0).digest()
+    first = next(iter(g.edges))
+    moved = dataclasses.replace(g.edges[first], weight=g.edges[first].weight + 1e-12)
+    other = Genome.build(
+        g.n_inputs, g.n_outputs, g.nodes.values(), [moved, *list(g.edges.values())[1:]]
+    )
+    assert other.digest() != g.digest()
+    path = tmp_path / "g.json"
+    g.save(path)
+    script = (
+        "import sys; from torchagent.genome import Genome; print(Genome.load(sys.argv[1]).digest())"
+    )
+    env = {**os.environ, "PYTHONHASHSEED": "123"}
+    out = subprocess.run(
+        [sys.executable, "-c", script, str(path)],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=True,
+    )
+    assert out.stdout.strip() == g.digest()
 
 
 # --------------------------------------------------------------- episodic settings
@@ -173,9 +204,9 @@ def test_fresh_scenarios_rescore_every_kept_genome_with_its_running_mean() -> No
         by_digest.setdefault(d, {})[r] = v
     checked = 0
     for g in agent.state.genomes:
-        rounds = by_digest[genome_digest(g)]
+        rounds = by_digest[g.digest()]
         assert g.fitness == pytest.approx(np.mean(list(rounds.values())), rel=1e-12)
-        assert agent.state.samples.get(genome_digest(g), 1) == len(rounds)
+        assert agent.state.samples.get(g.digest(), 1) == len(rounds)
         checked += len(rounds) > 1
     assert checked > 0  # some genomes were kept across generations
     # The training champion is the best of the current population, on today's scenarios.
@@ -191,7 +222,7 @@ def test_validation_picks_the_champion_and_validates_each_network_once() -> None
     assert len(problem.validated) == len(set(problem.validated))  # nobody twice in a row
     assert all(h["validation/new"] <= 3 for h in result.history)
     best = max(problem.scores, key=problem.scores.__getitem__)
-    assert st.validated is not None and genome_digest(st.validated) == best
+    assert st.validated is not None and st.validated.digest() == best
     assert result.champion is st.validated is st.run_champion
     assert result.training_champion is st.champion
     assert st.validated_score == max(h["validation/champion"] for h in result.history)
@@ -207,9 +238,7 @@ def test_validation_changes_nothing_but_the_champion() -> None:
     a.run()
     b.run()
     assert b.state.validated is None and b.state.run_champion is b.state.champion
-    assert [genome_digest(g) for g in a.state.genomes] == [
-        genome_digest(g) for g in b.state.genomes
-    ]
+    assert [g.digest() for g in a.state.genomes] == [g.digest() for g in b.state.genomes]
     assert a.state.rng.bit_generator.state == b.state.rng.bit_generator.state
 
 

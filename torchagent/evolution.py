@@ -45,7 +45,7 @@ from torchagent.innovation import InnovationRegistry
 from torchagent.mutation import MutationRates, mutate
 from torchagent.parallel.executor import Executor, Playable
 from torchagent.problem import Evaluation, FitnessFn, Problem, problem_settings
-from torchagent.state import EvolutionState, fitness_of, genome_digest
+from torchagent.state import EvolutionState, fitness_of
 
 Stats = dict[str, Any]
 Callback = Callable[["Agent", Stats], None]
@@ -304,7 +304,7 @@ def validate(st: EvolutionState, problem: Problem | FitnessFn, stats: Stats | No
     for i in np.argsort(-fit, kind="stable"):
         if len(candidates) == top or not np.isfinite(fit[i]):
             break
-        candidates.setdefault(genome_digest(st.genomes[i]), st.genomes[i])
+        candidates.setdefault(st.genomes[i].digest(), st.genomes[i])
     new = [d for d in candidates if d not in st.validation_scores]
     if new:
         ev = check([candidates[d] for d in new])
@@ -315,7 +315,7 @@ def validate(st: EvolutionState, problem: Problem | FitnessFn, stats: Stats | No
     for d, g in candidates.items():  # the first of equal scores, the fitter, wins
         if st.validation_scores[d] > st.validated_score:
             st.validated, st.validated_score = g, st.validation_scores[d]
-    alive = {genome_digest(g) for g in st.genomes}
+    alive = {g.digest() for g in st.genomes}
     st.validation_scores = {d: v for d, v in st.validation_scores.items() if d in alive}
     if stats is not None:
         scores = [st.validation_scores[d] for d in candidates]
@@ -323,6 +323,7 @@ def validate(st: EvolutionState, problem: Problem | FitnessFn, stats: Stats | No
         stats["validation/champion"] = st.validated_score
         stats["validation/new"] = len(new)
         stats["cost/validation_episodes"] = st.validation_episodes
+        stats["cost/validation_env_steps"] = st.validation_env_steps
         stats["time/validation"] = time.perf_counter() - t0
 
 
@@ -365,8 +366,8 @@ def tell(st: EvolutionState, fitnesses: Sequence[float] | Evaluation) -> Stats |
         raise ValueError(f"expected {len(pending)} fitness values, got {len(values)}")
     if st.phase == "rescore":  # one genome per network was scored: all copies take it
         values = _running_means(st, pending, values)
-        by_net = {genome_digest(g): g.with_fitness(v) for g, v in zip(pending, values, strict=True)}
-        st.genomes = [by_net[genome_digest(g)] for g in st.genomes]
+        by_net = {g.digest(): g.with_fitness(v) for g, v in zip(pending, values, strict=True)}
+        st.genomes = [by_net[g.digest()] for g in st.genomes]
     else:
         scored = {id(g): g.with_fitness(v) for g, v in zip(pending, values, strict=True)}
         st.genomes = [scored.get(id(g), g) for g in st.genomes]
@@ -617,7 +618,7 @@ def _running_means(st: EvolutionState, genomes: list[Genome], values: list[float
     scored in (its old fitness counted ``samples`` times, a genome not listed once)."""
     out, samples = [], {}
     for g, v in zip(genomes, values, strict=True):
-        d = genome_digest(g)
+        d = g.digest()
         n = st.samples.get(d, 1)
         old = fitness_of(g)
         mean = v if not math.isfinite(old) or not math.isfinite(v) else (old * n + v) / (n + 1)
@@ -679,7 +680,7 @@ def _pending(st: EvolutionState) -> list[Genome]:
         return _unevaluated(st.genomes)
     first: dict[str, Genome] = {}
     for g in st.genomes:
-        first.setdefault(genome_digest(g), g)
+        first.setdefault(g.digest(), g)
     return list(first.values())
 
 

@@ -14,9 +14,11 @@ constructors below) and never change a genome in place.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
+import pickle
 import tempfile
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -171,9 +173,10 @@ class Genome:
 
     def with_fitness(self, fitness: float | None) -> Genome:
         out = Genome(self.n_inputs, self.n_outputs, self.nodes, self.edges, fitness)
-        key = self.__dict__.get("_structure_key")
-        if key is not None:  # same nodes and edges: the cached key carries over
-            object.__setattr__(out, "_structure_key", key)
+        for cached in ("_structure_key", "_digest"):  # same nodes and edges: they carry over
+            value = self.__dict__.get(cached)
+            if value is not None:
+                object.__setattr__(out, cached, value)
         return out
 
     def structure_key(self) -> tuple[Any, ...]:
@@ -193,6 +196,18 @@ class Genome:
             )
             object.__setattr__(self, "_structure_key", key)
         return key
+
+    def digest(self) -> str:
+        """A short name of the network (:meth:`structure_key` hashed), the same in every
+        process: what a checkpoint keys per-network records on (fitness sample counts,
+        validation scores). Cached like the key."""
+        value = self.__dict__.get("_digest")
+        if value is None:
+            # pickle, not repr: the IntEnum reprs made repr about 10x slower.
+            data = pickle.dumps(self.structure_key(), protocol=4)
+            value = hashlib.blake2b(data, digest_size=12).hexdigest()
+            object.__setattr__(self, "_digest", value)
+        return value
 
     # ------------------------------------------------------------------- invariants
     def validate(self) -> Genome:

@@ -27,7 +27,6 @@ from typing import TYPE_CHECKING, Any, TextIO
 import numpy as np
 
 from torchagent.genome import Genome
-from torchagent.state import genome_digest
 
 if TYPE_CHECKING:
     from torch.utils.tensorboard import SummaryWriter
@@ -395,12 +394,12 @@ class RunDirectory:
         agent.save(latest)
         champion = agent.state.run_champion
         changed = champion is not None and (
-            genome_digest(champion) != self._written or not (self.root / "champion.pt").exists()
+            champion.digest() != self._written or not (self.root / "champion.pt").exists()
         )
         if changed and champion is not None:
             from torchagent.export import export_torchscript
 
-            self._written = genome_digest(champion)
+            self._written = champion.digest()
             agent.save(self.checkpoints / "best.pt")
             champion.save(self.root / "champion.json")
             export_torchscript(champion, self.root / "champion.pt")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -47,12 +46,12 @@ class EvolutionState:
             (:func:`torchagent.evolution.resample`) or the next generation began (its first
             ``ask``), whichever came first: the problem is asked once per generation.
         samples: how many generations' scenarios each kept genome's fitness averages, by
-            :func:`genome_digest` (genomes not listed: 1).
+            :meth:`Genome.digest` (genomes not listed: 1).
         validated, validated_score: the genome with the best validation score so far and
             that score (None and -inf until a generation is validated; the run's champion,
             :attr:`run_champion`).
         validation_scores: the validation score of every genome of the population that has
-            one, by :func:`genome_digest` (so that none is validated twice).
+            one, by :meth:`Genome.digest` (so that none is validated twice).
         validation_episodes, validation_env_steps: what validation cost.
         registry: the run's innovation numbers.
         rng: the run's generator; every random draw goes through it.
@@ -112,14 +111,6 @@ class EvolutionState:
         return self.validated if self.validated is not None else self.champion
 
     @property
-    def champion_score(self) -> float:
-        """What :attr:`run_champion` is ranked by: its validation score when the run
-        validates, else its fitness (-inf before there is one)."""
-        if self.validated is not None:
-            return self.validated_score
-        return -math.inf if self.champion is None else fitness_of(self.champion)
-
-    @property
     def fitness(self) -> np.ndarray:
         """Fitness of every genome (-inf where not yet evaluated or failed)."""
         return np.array([fitness_of(g) for g in self.genomes], dtype=np.float64)
@@ -127,12 +118,6 @@ class EvolutionState:
     def mutation_rates(self) -> MutationRates:
         """The rates the operators use now (:meth:`MutationRates.of`)."""
         return MutationRates.of(self.config, self.rates)
-
-
-def genome_digest(g: Genome) -> str:
-    """A short stable name of a genome's network (its structure key: nodes, their
-    properties, edges and weights), the same in every process."""
-    return hashlib.blake2b(repr(g.structure_key()).encode(), digest_size=12).hexdigest()
 
 
 def fitness_of(g: Genome) -> float:
