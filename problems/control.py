@@ -10,6 +10,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+import torch
+from gymnasium import spaces
+
 from problems import classic_control
 from torchagent.evaluation import EpisodicProblem
 
@@ -54,11 +57,19 @@ def make_problem(
         def make_env(n: int) -> Any:
             return gym_envs.make_vector(env_id, n, env_kwargs=env_kwargs)
 
+    differentiable: Any = None
+    box = isinstance(probe.action_space, spaces.Box)
+    if env_id in classic_control.KNOWN_ENV_IDS and box and not env_kwargs:
+        # Pendulum-v1 and MountainCarContinuous-v0: their torch backend carries gradients.
+        def differentiable(n: int) -> Any:
+            return classic_control.make_batched(env_id, n, backend="torch", dtype=torch.float64)
+
     return EpisodicProblem(
         make_env,
         probe.observation_space,
         probe.action_space,
         name=env_id,
         env_kwargs=env_kwargs,
+        differentiable_env=differentiable,
         **kwargs,
     )

@@ -1,5 +1,5 @@
-"""The ``torchagent`` command: ``run``, ``resume``, ``eval``, ``export``, ``show``, ``plot``
-and ``problems``.
+"""The ``torchagent`` command: ``run``, ``resume``, ``eval``, ``export``, ``show``, ``plot``,
+``finetune`` and ``problems``.
 
 A run directory explains itself::
 
@@ -15,6 +15,10 @@ A run directory explains itself::
     RUN_DIR/history.png            the history drawn (fitness, diversity, selection, rates,
                                    improvement, size), redrawn whenever a run stops
     RUN_DIR/test_angles.png        written by ``eval`` for problems with a test plot (uav)
+
+``torchagent finetune RUN_DIR`` writes a new directory (:mod:`torchagent.finetune.run`:
+config.toml with [run] kind = "finetune", champion.json, champion.pt, history.csv,
+history.png, tensorboard/) that ``eval``, ``export`` and ``plot`` read like a run's.
 
 Every bad input (an unknown problem, an unknown ``--set`` key, a value of the wrong type,
 a missing run directory, a corrupt checkpoint) ends with a one-line error on stderr and
@@ -439,6 +443,8 @@ class RunSettings:
     config: AgentConfig
     seed: int
     preset: str = "default"
+    finetune: dict[str, Any] | None = None
+    """The [finetune] table of a fine-tuning run (``torchagent finetune``), else None."""
 
     def problem(self) -> Problem:
         return _make_problem(self.spec, self.settings)
@@ -479,13 +485,21 @@ def _read_run(root: Path) -> RunSettings:
     preset = run.get("preset", "default")
     if not isinstance(preset, str):
         raise CLIError(f"{root}/config.toml: [run] preset must be a string, got {preset!r}")
-    return RunSettings(spec, settings, resolve_config({}, table, {}), seed, preset)
+    finetune = data.get("finetune") if run.get("kind") == "finetune" else None
+    if run.get("kind") == "finetune" and not isinstance(finetune, dict):
+        raise CLIError(f"{root}/config.toml: a fine-tuning run without a [finetune] table")
+    config = resolve_config({}, table, {})
+    return RunSettings(spec, settings, config, seed, preset, finetune)
 
 
 def cmd_resume(args: argparse.Namespace) -> None:
     _check_stop_after(args.stop_after)
     root: Path = args.run_dir
     run = _read_run(root)
+    if run.finetune is not None:
+        raise CLIError(
+            f"{root} is a fine-tuning run (torchagent finetune): it has no evolution to resume"
+        )
     executor = _executor(args)
     state = _resumable_state(root)
     _trim_history(root, state.generation)
@@ -572,7 +586,7 @@ def _readable(path: Path) -> EvolutionState | None:
         return None
 
 
-def _load_run(root: Path) -> tuple[RunSettings, EvolutionState, Genome]:
+def _load_run(root: Path) -> tuple[RunSettings, EvolutionState | None, Genome]:
     """The settings, a state and the champion of the run in ``root``, for ``eval``,
     ``show`` and ``export``: the champion from ``champion.json`` (written whenever it
     improves), else from ``checkpoints/best.pt``; the state (its generation and training
@@ -588,6 +602,10 @@ def _load_run(root: Path) -> tuple[RunSettings, EvolutionState, Genome]:
         pass
     except (OSError, ValueError) as err:
         note = f"champion.json is unreadable ({err})"
+    if run.finetune is not None:  # a fine-tuning run: its champion, no evolution state
+        if champion is None:
+            raise CLIError(f"{root}: {note or 'no champion.json'} (a fine-tuning run)")
+        return run, None, champion
     state: EvolutionState | None = None
     for source in ("best.pt", "latest.pt", "previous.pt"):
         state = _readable(checkpoints / source)
@@ -713,7 +731,7 @@ def cmd_export(args: argparse.Namespace) -> None:
 
 
 def _export_policy(
-    run: RunSettings, state: EvolutionState, champion: Genome, out: Path, format: str
+    run: RunSettings, state: EvolutionState | None, champion: Genome, out: Path, format: str
 ) -> Path:
     from torchagent.evaluation import EpisodicProblem
     from torchagent.policy import export_policy
@@ -724,16 +742,169 @@ def _export_policy(
             f"{run.spec.name} is not an episodic env problem: its champion has no env to act "
             "in; export the network without --policy"
         )
-    metadata = {
+    metadata: dict[str, Any] = {
         "env_id": run.spec.env_id or problem.name,
         "problem": run.spec.name,
         "seed": run.seed,
-        "generation": state.generation,
     }
-    if state.validated is not None:  # the champion was chosen on validation starts
+    if state is None:  # a fine-tuning run: its method, source and validation score
+        finetune = run.finetune or {}
+        metadata.update({f"finetune_{k}": v for k, v in finetune.items()})
+        if champion.fitness is not None:
+            metadata["validation_score"] = champion.fitness
+            metadata["validation_starts"] = run.settings.get("validation_starts")
+    else:
+        metadata["generation"] = state.generation
+    if state is not None and state.validated is not None:  # chosen on validation starts
         metadata["validation_score"] = state.validated_score
         metadata["validation_starts"] = run.settings.get("validation_starts")
     return export_policy(champion, problem, out, format=format, metadata=metadata)  # type: ignore[arg-type]
+
+
+FINETUNE_DEFAULTS: dict[str, dict[str, Any]] = {
+    # Short windows with a critic's bootstrap (finetune_control's long-horizon mode), fresh
+    # training starts every round, the weights kept by the validation score.
+    "gradient": {"steps": 400, "lr": 0.01, "starts": 64, "window": 25, "critic": "64x64"},
+    # SB3's PPO defaults but for the critic's warm-up; 8 envs.
+    "ppo": {"steps": 200_000, "lr": 3e-4, "starts": 8, "critic_warmup": 10_000},
+}
+
+
+def cmd_finetune(args: argparse.Namespace) -> None:
+    import shutil
+
+    import numpy as np
+    import torch
+
+    from torchagent.evaluation import EpisodicProblem
+    from torchagent.evaluation.seeds import training_seeds
+    from torchagent.finetune.run import FinetuneLog
+
+    source: Path = args.run_dir
+    run, _, champion = _load_run(source)
+    problem = run.problem()
+    if not isinstance(problem, EpisodicProblem):
+        raise CLIError(f"{run.spec.name} is not an env problem: fine-tuning plays episodes")
+    method = args.method or ("gradient" if problem.differentiable_env is not None else "ppo")
+    if method == "gradient" and problem.differentiable_env is None:
+        raise CLIError(
+            f"{run.spec.name} has no differentiable env (only Pendulum-v1 and "
+            f"MountainCarContinuous-v0 do): use --method ppo"
+        )
+    defaults = FINETUNE_DEFAULTS[method]
+    steps = defaults["steps"] if args.steps is None else args.steps
+    lr = defaults["lr"] if args.lr is None else args.lr
+    starts = defaults["starts"] if args.starts is None else args.starts
+    for name, value in (("--steps", steps), ("--starts", starts)):
+        if value < 1:
+            raise CLIError(f"{name} must be >= 1, got {value}")
+    if not lr > 0:
+        raise CLIError(f"--lr must be > 0, got {lr}")
+    if args.seconds is not None and not args.seconds > 0:
+        raise CLIError(f"--seconds must be > 0, got {args.seconds}")
+    target: Path = args.new_dir or source.with_name(f"{source.name}-{method}")
+    if target.resolve() == source.resolve():
+        raise CLIError(f"--run-dir {target} is the source run; choose a new directory")
+    if target.exists() and (not target.is_dir() or any(target.iterdir())):
+        raise CLIError(f"{target} already exists and is not empty; choose another --run-dir")
+    if problem.validation_starts < 1:  # the run did not validate: the default starts
+        problem.validation_starts = 50
+    settings: dict[str, Any] = {
+        "method": method,
+        "source": str(source),
+        "steps": steps,
+        "lr": lr,
+        "starts": starts,
+        "seed": args.seed,
+        "validation_starts": problem.validation_starts,
+    }
+    settings.update({k: v for k, v in defaults.items() if k not in settings})
+    if args.seconds is not None:
+        settings["seconds"] = args.seconds
+    run_table = {
+        "problem": run.spec.name,
+        "seed": run.seed,
+        "preset": run.preset,
+        "kind": "finetune",
+        "source": str(source),
+    }
+    created = not target.exists()
+    target.mkdir(parents=True, exist_ok=True)
+    problem_table = {**run.settings, "validation_starts": problem.validation_starts}
+    text = config_toml(run_table, problem_table, run.config)
+    text += "\n[finetune]\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in settings.items())
+    atomic_write_text(target / "config.toml", text)
+    log = FinetuneLog(target, settings, progress=not args.quiet)
+
+    def score(genome: Genome) -> float:
+        return float(problem.validate([genome]).fitness[0])
+
+    print(f"fine-tuning {source}/champion.json by {method} into {target}", flush=True)
+    try:
+        if method == "gradient":
+            from torchagent.finetune import finetune_control
+
+            assert problem.differentiable_env is not None
+            env = problem.differentiable_env(starts)
+            rng = np.random.default_rng(args.seed)
+            horizon = problem.max_steps or _episode_limit(run.spec)
+            result = finetune_control(
+                champion,
+                env,
+                seeds=training_seeds(rng, starts),
+                horizon=horizon,
+                steps=steps,
+                lr=lr,
+                scale_observations=problem.scale_observations,
+                window=defaults["window"],
+                critic=(64, 64),
+                clip=1.0,
+                starts=lambda _k: training_seeds(rng, starts),
+                score=score,
+                seconds=args.seconds,
+                on_score=log,
+                generator=torch.Generator().manual_seed(args.seed),
+            )
+        else:
+            try:
+                from torchagent.finetune.ppo import finetune_ppo
+            except ImportError as err:
+                raise CLIError(str(err)) from None
+            result = finetune_ppo(
+                champion,
+                run.spec.env_id or problem.name,
+                env_kwargs=dict(problem.env_kwargs or {}),
+                timesteps=steps,
+                n_envs=starts,
+                seed=args.seed,
+                scale_observations=problem.scale_observations,
+                score=score,
+                score_every=max(steps // 20, 1_000),
+                seconds=args.seconds,
+                ppo={"learning_rate": lr},
+                critic_warmup=min(defaults["critic_warmup"], steps // 4),
+                eval_dtype=problem.dtype,
+                eval_backend=problem.backend,
+                on_score=log,
+            )
+    except BaseException:
+        log.close()
+        if log.champion is None and created:
+            shutil.rmtree(target, ignore_errors=True)
+        raise
+    log.close()
+    print(
+        f"kept the weights of step {result.best_step}: validation score {log.best:.6g} over "
+        f"{problem.validation_starts} starts (the source's champion: {log.first:.6g}); "
+        f"'torchagent eval {target}' plays the test starts"
+    )
+
+
+def _episode_limit(spec: ProblemSpec) -> int:
+    import gymnasium
+
+    limit = gymnasium.spec(spec.env_id or spec.name).max_episode_steps
+    return int(limit) if limit else 1000
 
 
 def cmd_show(args: argparse.Namespace) -> None:
@@ -876,6 +1047,37 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--labels", nargs="+", metavar="NAME", help="a name per run")
     plot.add_argument("--title", help="the figure's title")
     plot.set_defaults(func=cmd_plot)
+
+    ft = sub.add_parser(
+        "finetune",
+        help="tune the champion's weights (gradient through a differentiable env, or PPO on "
+        "any env) into a new run directory",
+    )
+    ft.add_argument("run_dir", type=Path, metavar="RUN_DIR")
+    ft.add_argument(
+        "--method",
+        choices=sorted(FINETUNE_DEFAULTS),
+        help="gradient (differentiable envs: the default there) or ppo (stable-baselines3; "
+        "the default elsewhere)",
+    )
+    ft.add_argument(
+        "--run-dir",
+        dest="new_dir",
+        type=Path,
+        metavar="NEW_DIR",
+        help="where to write (default RUN_DIR-METHOD; never the source run)",
+    )
+    ft.add_argument(
+        "--steps", type=int, help="updates (gradient, default 400) or env steps (ppo, 200000)"
+    )
+    ft.add_argument("--seconds", type=float, help="a wall-time budget")
+    ft.add_argument("--lr", type=float, help="learning rate (gradient 0.01, ppo 3e-4)")
+    ft.add_argument(
+        "--starts", type=int, help="training starts per round (gradient, 64) or envs (ppo, 8)"
+    )
+    ft.add_argument("--seed", type=int, default=0, help="the fine-tuning's seed (default 0)")
+    ft.add_argument("--quiet", action="store_true", help="no line per score")
+    ft.set_defaults(func=cmd_finetune)
 
     problems = sub.add_parser("problems", help="list the problems 'run' knows")
     problems.set_defaults(func=cmd_problems)

@@ -5,7 +5,8 @@ generation, best so far, mean, and the validation score when the run has one), t
 diversity the controller sees (D_t, Eq. 6, the size-invariant form where configured)
 against its desired value D_d (Eq. 7), the tournament ratio N_T / N (Eq. 8-9), every
 mutation rate (Eq. 10-12), the improvement rates I_be and I_av that drive them, and the
-mean network size (nodes and edges). With one run each quantity has its own colour; with
+mean network size (nodes and edges); a fine-tuning run (``torchagent finetune``) has
+the fitness panel only, against its env steps. With one run each quantity has its own colour; with
 several, each run has a colour (the figure's legend) and each quantity of a panel its line
 style (the panel's legend). The figure is a matplotlib Figure on the Agg canvas (no
 pyplot, no display needed); every run writes one as ``RUN_DIR/history.png`` and
@@ -30,6 +31,8 @@ from torchagent.genome import atomic_write
 __all__ = ["HISTORY_FILE", "PANELS", "plot_history", "read_history", "write_history_png"]
 
 HISTORY_FILE = "history.csv"
+FINETUNE_X = "finetune/env_steps"
+"""The x axis of a fine-tuning run's history (:mod:`torchagent.finetune.run`)."""
 
 # (title, y label, [(column, label)]); a column that starts with "*" is a prefix: every
 # column of the history under it, labelled by what follows the prefix.
@@ -149,12 +152,16 @@ def plot_history(
         raise ValueError(f"{len(run_dirs)} runs but {len(names)} labels")
     histories = [read_history(d) for d in run_dirs]
     several = len(histories) > 1
+    # Fine-tuning runs (torchagent finetune) are drawn against their env steps.
+    x_column = "generation"
+    if all(FINETUNE_X in h for h in histories):
+        x_column = FINETUNE_X
     fig = Figure(figsize=(15, 8.6), layout="constrained")
     axes = fig.subplots(2, 3, sharex=True).ravel()
     for ax, (panel, ylabel, spec) in zip(axes, PANELS, strict=True):
         styles: dict[str, Any] = {}
         for r, history in enumerate(histories):
-            x = history["generation"]
+            x = history[x_column]
             for k, (column, label) in enumerate(_series(history, spec)):
                 y = history[column]
                 if not np.isfinite(y).any():
@@ -182,7 +189,7 @@ def plot_history(
         if not ax.lines:
             ax.text(0.5, 0.5, "not recorded", ha="center", va="center", transform=ax.transAxes)
     for ax in axes[3:]:
-        ax.set_xlabel("generation")
+        ax.set_xlabel("env steps of fine-tuning" if x_column == FINETUNE_X else "generation")
     if several:
         handles = [
             Line2D([], [], color=_COLOURS[r % len(_COLOURS)], linewidth=2)

@@ -303,6 +303,12 @@ class TorchClassicControl(_BatchedBase):
         self._ever_reset[rows] = True
         return self._obs
 
+    def detach(self) -> None:
+        """Cut the autograd graph through the copies' state (truncated backpropagation
+        through time); the values stay, so the episodes go on unchanged."""
+        self._state = self._state.detach()
+        self._obs = self._obs.detach()
+
     @property
     def state(self) -> torch.Tensor:
         """Each copy's internal state, ``(num_envs, state_dim)`` (a view; part of the graph

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Literal
 
 import numpy as np
@@ -115,6 +115,10 @@ class EpisodicProblem:
             ``"fresh"`` (N_s new scenarios every generation).
         validation_starts: validation starts per validated genome; 0 switches validation off.
         validation_top: how many of each generation's best genomes are validated; >= 1.
+        differentiable_env: builds ``n`` copies of the task as a differentiable batched
+            env (torch tensors in and out, float64; rewards differentiable in the actions),
+            for gradient fine-tuning (``torchagent finetune --method gradient``,
+            :func:`torchagent.finetune.finetune_control`); None where the task has none.
         scale_observations: map each observation dimension with finite bounds to [-1, 1]
             (:class:`ObservationScaler`); False feeds the raw observations (better where the
             bounds are far wider than the values, as LunarLander's). Part of the champion's
@@ -148,6 +152,7 @@ class EpisodicProblem:
         schedule: str = "fixed",
         validation_starts: int = 0,
         validation_top: int = 3,
+        differentiable_env: Callable[[int], Any] | None = None,
     ) -> None:
         integer = isinstance(scenarios, (int, np.integer)) and not isinstance(scenarios, bool)
         if not integer or scenarios < 1:
@@ -177,6 +182,7 @@ class EpisodicProblem:
         if isinstance(negative, bool) or not isinstance(negative, (int, float)) or negative < 1:
             raise ValueError(f"progress_threshold_negative must be >= 1, got {negative!r}")
         self.make_env = make_env
+        self.differentiable_env = differentiable_env
         self.observation_space = observation_space
         self.action_space = action_space
         self.actions = ActionMap(action_space)

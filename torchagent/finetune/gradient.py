@@ -21,6 +21,7 @@ a result never ends worse, on the loss it optimised, than the genome it started 
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -76,6 +77,12 @@ class FinetuneResult:
 def _check_positive_int(value: object, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
         raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    return int(value)
+
+
+def _check_count(value: object, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
+        raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
     return int(value)
 
 
@@ -358,9 +365,35 @@ def finetune_control(
     lr: float = 0.01,
     optimizer: OptimizerName = "adam",
     scale_observations: bool = True,
+    window: int | None = None,
+    critic: Sequence[int] | None = None,
+    gamma: float = 0.99,
+    lam: float = 0.95,
+    clip: float | None = None,
+    starts: Callable[[int], Sequence[int]] | None = None,
+    score: Callable[[Genome], float] | None = None,
+    score_every: int = 10,
+    seconds: float | None = None,
+    on_score: Callable[[dict[str, float], Genome], None] | None = None,
+    generator: torch.Generator | None = None,
+    critic_warmup: int = 0,
 ) -> FinetuneResult:
     """Fine-tune a controller's weights by backpropagation through a differentiable
     environment.
+
+    **Long horizons** (``window``, ``critic``, ``starts``): backpropagating a whole episode
+    through chaotic dynamics gives gradients that explode (Pendulum-v1 over 200 steps:
+    norms of 10^3 to 10^4, and no progress), while short windows alone are myopic (20-step
+    windows pull a swing-up controller towards holding still). With ``window=W`` every
+    episode is cut into windows of W steps, each window one update whose objective is its
+    discounted reward sum plus, with ``critic``, ``gamma^W V(s_W)``: a value MLP learnt from
+    the same rollouts (TD(lambda) targets from a slowly tracking target copy), the
+    short-horizon actor-critic scheme of SHAC (Xu et al., ICLR 2022). The env's state and the
+    network's memory are detached between windows, so every gradient crosses W steps only;
+    ``clip`` bounds its norm. ``starts(k)`` gives the seeds of episode round k (fresh starts
+    each round generalise; the fixed ``seeds`` overfit to them), and ``score`` (for example
+    the problem's validation score) chooses the weights kept, checked every
+    ``score_every`` updates.
 
     Each objective evaluation resets the ``env.num_envs`` copies of ``env`` with ``seeds``
     (so every update sees the same initial states), plays ``horizon`` steps with the
@@ -395,10 +428,30 @@ def finetune_control(
         optimizer: ``"adam"`` or ``"sgd"``.
         scale_observations: as the run's ``AgentConfig.scale_observations`` (False:
             raw observations, as such a champion was evolved with).
+        window: steps per update (truncated BPTT); None: the whole horizon, one update
+            per rollout.
+        critic: hidden sizes of the value MLP that bootstraps each window (``window``
+            needed); None: no bootstrap.
+        gamma, lam: the discount of the window objective and the critic's TD(lambda).
+        clip: the largest gradient norm of an update; None: unclipped.
+        starts: ``starts(k)`` -> the ``env.num_envs`` seeds of round k; None: ``seeds``
+            every round.
+        score: the score that picks the kept weights (higher better); None: the best
+            mean return over ``seeds`` in the whole-horizon mode, the last weights with
+            ``window``.
+        score_every: updates between scores.
+        seconds: a wall-time budget; no update starts after it.
+        on_score: called with a row (``finetune/updates``, ``finetune/env_steps``,
+            ``time/elapsed``, ``validation/best``, ``validation/champion``) and the scored
+            genome at every score, the start's included.
+        generator: the torch generator of the critic's initial weights and mini-batches
+            (the library reads no global generator).
+        critic_warmup: windows played with the weights held still while only the critic
+            learns (an untrained critic's bootstrap first pulls the weights anywhere).
 
     Returns:
-        The genome with the weights of the highest mean return seen (the start included)
-        and the curve of mean returns.
+        The genome with the kept weights (the start included) and the curve (mean returns
+        over ``seeds``, or the scores with ``score``).
 
     Raises:
         TypeError: ``genome`` is not a Genome; ``env`` is an env id or lacks the batched-env
@@ -472,17 +525,228 @@ def finetune_control(
                 break
         return total.mean()
 
-    tuned, curve, best_step = _descend(
+    opt = _make_optimizer(optimizer, module.weight, lr)
+    if window is None and critic is None and starts is None and score is None:
+        tuned, curve, best_step = _descend(
+            module, opt, steps, mean_return, None, list, maximise=True
+        )
+        return FinetuneResult(tuned, returns=curve, best_step=best_step)
+    if critic is not None and window is None:
+        raise ValueError("critic bootstraps a window: give window too")
+    if window is not None:
+        window = _check_positive_int(window, "window")
+        if not callable(getattr(env, "detach", None)):
+            raise ValueError(f"{env!r} has no detach(): windows need to cut its graph")
+    score_every = _check_positive_int(score_every, "score_every")
+    if clip is not None and not (isinstance(clip, int | float) and clip > 0):
+        raise ValueError(f"clip must be a number > 0, got {clip!r}")
+    if not (0 < gamma <= 1 and 0 <= lam <= 1):
+        raise ValueError(f"gamma must lie in (0, 1] and lam in [0, 1], got {gamma}, {lam}")
+    return _windowed(
+        genome,
         module,
-        _make_optimizer(optimizer, module.weight, lr),
-        steps,
-        mean_return,
-        None,
-        list,
-        maximise=True,
+        env,
+        opt,
+        _Rollout(obs_scale, obs_shift, act_scale, act_offset, horizon, window or horizon),
+        steps=steps,
+        seeds=seed_list,
+        starts=starts,
+        critic=None if critic is None else _Critic(obs_map.n_inputs, critic, dtype, generator),
+        gamma=gamma,
+        lam=lam,
+        clip=clip,
+        score=score if score is not None else (lambda g: float("nan")),
+        scored=score is not None,
+        score_every=score_every,
+        seconds=seconds,
+        on_score=on_score,
+        generator=generator,
+        critic_warmup=_check_count(critic_warmup, "critic_warmup"),
     )
-    return FinetuneResult(tuned, returns=curve, best_step=best_step)
 
 
 def _carries_grad(value: object) -> bool:
     return isinstance(value, Tensor) and value.requires_grad
+
+
+# ----------------------------------------------------------- long-horizon windows
+@dataclass
+class _Rollout:
+    obs_scale: Tensor
+    obs_shift: Tensor
+    act_scale: Tensor
+    act_offset: Tensor
+    horizon: int
+    window: int
+
+
+class _Critic:
+    """A value MLP (tanh) with a target copy that tracks it slowly (SHAC's critic)."""
+
+    def __init__(
+        self, n_inputs: int, hidden: Sequence[int], dtype: torch.dtype, gen: torch.Generator | None
+    ) -> None:
+        sizes = [n_inputs, *[_check_positive_int(h, "critic hidden size") for h in hidden], 1]
+        layers: list[torch.nn.Module] = []
+        for a, b in zip(sizes[:-1], sizes[1:], strict=True):
+            lin = torch.nn.Linear(a, b, dtype=dtype)
+            bound = 1 / math.sqrt(a)
+            with torch.no_grad():  # initialised from the given generator, not torch's own
+                lin.weight.copy_(torch.rand(b, a, generator=gen, dtype=dtype) * 2 * bound - bound)
+                lin.bias.zero_()
+            layers += [lin, torch.nn.Tanh()]
+        self.net = torch.nn.Sequential(*layers[:-1])
+        self.target = copy.deepcopy(self.net)
+        self.scale: float | None = None  # the values' unit: set from the first targets
+        for q in self.target.parameters():
+            q.requires_grad_(False)
+        self.opt = torch.optim.Adam(self.net.parameters(), lr=2e-3)
+
+    def value(self, x: Tensor) -> Tensor:
+        return self.target(x).squeeze(-1) * (self.scale or 1.0)
+
+    def fit(
+        self,
+        xs: Tensor,
+        rewards: Tensor,
+        alive: Tensor,
+        gamma: float,
+        lam: float,
+        gen: torch.Generator | None,
+    ) -> None:
+        """TD(lambda) targets for the window's states ``xs`` ``(W + 1, B, n)`` from the
+        target values; a few epochs of mini-batch regression; the target tracks (0.2)."""
+        w = rewards.size(0)
+        if self.scale is None:  # the net learns values in units of the first rewards' size
+            size = float(rewards.abs().mean()) / max(1 - gamma, 1e-3)
+            self.scale = size if math.isfinite(size) and size > 0 else 1.0
+        with torch.no_grad():
+            values = self.value(xs)
+            targets = torch.empty_like(rewards)
+            ahead = values[w] * alive[w]
+            for t in reversed(range(w)):
+                blend = (1 - lam) * values[t + 1] + lam * ahead
+                ahead = rewards[t] + gamma * alive[t + 1] * blend
+                targets[t] = ahead
+        keep = alive[:w].reshape(-1) > 0
+        x, y = xs[:w].reshape(-1, xs.size(-1))[keep], targets.reshape(-1)[keep]
+        if x.size(0) == 0:
+            return
+        for _ in range(5):
+            for idx in torch.randperm(x.size(0), generator=gen).split(max(1, x.size(0) // 4)):
+                loss = (self.net(x[idx]).squeeze(-1) - y[idx] / self.scale).pow(2).mean()
+                self.opt.zero_grad()
+                loss.backward()
+                self.opt.step()
+        with torch.no_grad():
+            for q, p in zip(self.target.parameters(), self.net.parameters(), strict=True):
+                q.mul_(0.8).add_(0.2 * p)
+
+
+def _windowed(
+    genome: Genome,
+    module: GenomeModule,
+    env: BatchedEnv,
+    opt: torch.optim.Optimizer,
+    ro: _Rollout,
+    *,
+    steps: int,
+    seeds: list[int],
+    starts: Callable[[int], Sequence[int]] | None,
+    critic: _Critic | None,
+    gamma: float,
+    lam: float,
+    clip: float | None,
+    score: Callable[[Genome], float],
+    scored: bool,
+    score_every: int,
+    seconds: float | None,
+    on_score: Callable[[dict[str, float], Genome], None] | None,
+    generator: torch.Generator | None,
+    critic_warmup: int,
+) -> FinetuneResult:
+    """finetune_control's long-horizon mode (its docstring)."""
+    import time
+
+    t0 = time.monotonic()
+    weight = module.weight
+    best, best_value, best_step = genome, -math.inf, 0
+    curve: list[float] = []
+    updates = env_steps = 0
+
+    def check(candidate: Genome) -> None:
+        nonlocal best, best_value, best_step
+        value = float(score(candidate)) if scored else math.nan
+        curve.append(value)
+        if not scored or value > best_value:
+            best, best_step = candidate, updates
+            best_value = value if scored else best_value
+        if on_score is not None:
+            row = {
+                "finetune/updates": updates,
+                "finetune/env_steps": env_steps,
+                "time/elapsed": time.monotonic() - t0,
+                "validation/best": value,
+                "validation/champion": best_value,
+            }
+            on_score(row, candidate)
+
+    check(genome)
+    dtype = weight.dtype
+    discount = gamma ** torch.arange(ro.window, dtype=dtype, device=weight.device)
+    rounds = warm = 0
+    while updates < steps and (seconds is None or time.monotonic() - t0 < seconds):
+        round_seeds = list(starts(rounds)) if starts is not None else seeds
+        rounds += 1
+        obs = env.reset(seed=round_seeds)
+        module.reset_state()
+        alive = torch.ones(env.num_envs, dtype=dtype, device=weight.device)
+        t = 0
+        while t < ro.horizon and bool(alive.any()) and updates < steps:
+            if seconds is not None and time.monotonic() - t0 >= seconds:
+                break
+            warming = critic is not None and warm < critic_warmup
+            with torch.set_grad_enabled(not warming):  # warm-up: the critic's data only
+                xs, rewards, masks = [], [], [alive]
+                for _ in range(min(ro.window, ro.horizon - t)):
+                    x = obs * ro.obs_scale + ro.obs_shift
+                    xs.append(x)
+                    y = module(x)
+                    obs, reward, terminated, truncated = env.step(ro.act_offset + y * ro.act_scale)
+                    rewards.append(reward * alive)
+                    env_steps += int(alive.sum())
+                    alive = alive * (~(terminated | truncated)).to(dtype)
+                    masks.append(alive)
+                    t += 1
+                    if not bool(alive.any()):
+                        break
+                x_end = obs * ro.obs_scale + ro.obs_shift
+                r = torch.stack(rewards)
+                objective = (discount[: r.size(0), None] * r).sum(0)
+                if critic is not None:
+                    objective = objective + gamma ** r.size(0) * alive * critic.value(x_end)
+            if warming:
+                warm += 1
+            else:
+                opt.zero_grad()
+                (-objective.mean()).backward()
+                assert weight.grad is not None
+                if not bool(torch.isfinite(weight.grad).all()):
+                    break  # a non-finite gradient: the kept weights stand
+                if clip is not None:
+                    torch.nn.utils.clip_grad_norm_([weight], clip)
+                opt.step()
+                updates += 1
+            if critic is not None:
+                states = torch.stack([*(v.detach() for v in xs), x_end.detach()])
+                critic.fit(states, r.detach(), torch.stack(masks), gamma, lam, generator)
+            module.detach_state()
+            env.detach()  # type: ignore[attr-defined]
+            obs = obs.detach()
+            alive = alive.detach()
+            if not warming and updates % score_every == 0:
+                check(module.to_genome())
+    if updates % score_every != 0:  # the last weights, scored too
+        check(module.to_genome())
+    tuned = best if best_step > 0 else genome
+    return FinetuneResult(tuned, returns=curve, best_step=best_step)
