@@ -63,12 +63,13 @@ def test_memory_reach_is_the_largest_sum_of_memory_orders_along_a_path() -> None
     assert memory_reach(Genome.build(1, 1, nodes, g.edges.values()).validate()) == 3
 
 
-def test_the_window_replay_is_the_stateful_network_bit_for_bit() -> None:
+def test_the_window_replay_is_the_stateful_network() -> None:
     """A genome with memory played step by step (its history kept between calls) against
-    the policy's replay of the last R + 1 observations from a reset, in float64."""
+    the policy's replay of the last R + 1 observations from a reset, in float64 (the
+    deterministic actions come from the evaluator's own network; see the test below)."""
     rng = np.random.default_rng(3)
     genomes, _ = evolved_genomes(rng, 12, n_in=3, n_out=2)
-    checked = 0
+    checked, worst = 0, 0.0
     for g in genomes:
         window = memory_reach(g) + 1
         checked += window > 1
@@ -82,7 +83,9 @@ def test_the_window_replay_is_the_stateful_network_bit_for_bit() -> None:
             frames = [*frames[1:], obs[t]]
             want = module(torch.as_tensor(obs[t]))
             got = ext.outputs(torch.as_tensor(np.stack(frames, 1).reshape(5, -1)))
-            assert torch.equal(want, got), (g, t)
+            worst = max(worst, float((want - got).abs().max()))
+    # One product over batch * T rows may round differently from T products over batch.
+    assert worst < 1e-13
     assert checked >= 3  # the pool holds genomes that look back
 
 
@@ -370,3 +373,95 @@ def _three() -> Genome:
     from torchagent.innovation import InnovationRegistry
 
     return initial_genome(3, 1, InnovationRegistry(3, 1), np.random.default_rng(0))
+
+
+# ----------------------------------------------------------------------- Lamarckian
+class _WeightSum:
+    """A problem whose fitness is the sum of a genome's weights, and whose refine shifts
+    every weight of the first genome it gets by +1 and of the others by -1."""
+
+    n_inputs, n_outputs, name = 2, 1, "weight-sum"
+
+    def __init__(self) -> None:
+        self.refined: list[list[Genome]] = []
+
+    def evaluate(self, genomes, rng, state):  # type: ignore[no-untyped-def]
+        from torchagent.problem import Evaluation
+
+        return Evaluation([sum(e.weight for e in g.edges.values()) for g in genomes])
+
+    def refine(self, genomes, rng, state, method, steps):  # type: ignore[no-untyped-def]
+        self.refined.append(list(genomes))
+        out = []
+        for k, g in enumerate(genomes):
+            shift = 1.0 if k == 0 else -1.0
+            edges = [
+                EdgeGene(e.source, e.target, e.weight + shift, e.innovation)
+                for e in g.edges.values()
+            ]
+            out.append(Genome.build(g.n_inputs, g.n_outputs, g.nodes.values(), edges))
+        return out
+
+
+def test_lamarck_puts_back_only_the_tuned_genomes_that_got_fitter() -> None:
+    from torchagent import Agent, AgentConfig
+    from torchagent.evolution import lamarck
+
+    problem = _WeightSum()
+    config = AgentConfig(population_size=12, generations=2, lamarck_every=2, lamarck_top=2)
+    agent = Agent(problem, config, seed=3)  # type: ignore[arg-type]
+    stats = agent.step()  # generation 1: not a Lamarckian generation
+    assert problem.refined == [] and "lamarck/tuned" not in stats
+    stats = agent.step()
+    assert len(problem.refined) == 1
+    first, second = problem.refined[0]
+    assert first.fitness >= second.fitness and first.digest() != second.digest()
+    assert stats["lamarck/tuned"] == 1
+    assert stats["lamarck/gain"] == pytest.approx(len(first.edges))
+    digests = [g.digest() for g in agent.state.genomes]
+    assert first.digest() not in digests  # every copy replaced
+    assert second.digest() in digests  # the one that got worse stays as it was
+    best = max(agent.state.genomes, key=lambda g: g.fitness)
+    assert best.fitness == pytest.approx(first.fitness + len(first.edges))
+    assert agent.state.champion is not None
+    assert agent.state.champion.fitness == best.fitness
+    # Called again, the tuned genome is tuned again and replaces itself once more.
+    assert lamarck(agent.state, problem) == 1  # type: ignore[arg-type]
+
+
+def test_lamarck_needs_a_problem_that_refines() -> None:
+    from torchagent import Agent, AgentConfig
+
+    xor = registry.get("xor").build({})
+    with pytest.raises(ValueError, match="lamarck_every = 3 needs a problem"):
+        Agent(xor, AgentConfig(lamarck_every=3))
+    with pytest.raises(ValueError, match="lamarck_top"):
+        AgentConfig(lamarck_top=0)
+
+
+def test_a_lamarckian_run_is_the_same_in_two_processes(tmp_path: Path) -> None:
+    import csv
+
+    from tests.test_cli import cli_process
+    from torchagent.checkpoint import load_checkpoint
+
+    def run(name: str) -> tuple[list[dict[str, str]], str]:
+        root = tmp_path / name
+        out = cli_process(
+            "run", "pendulum", "--generations", "2", "--pop-size", "10", "--scenarios", "2",
+            "--set", "lamarck_every=1", "--set", "lamarck_top=2", "--set", "lamarck_steps=2",
+            "--set", "validation_starts=2", "--run-dir", root, "--quiet",
+        )  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        with (root / "history.csv").open() as fh:
+            rows = [
+                {k: v for k, v in row.items() if not k.startswith(("time/", "cost/seconds"))}
+                for row in csv.DictReader(fh)
+            ]
+        state = load_checkpoint(root / "checkpoints" / "latest.pt")
+        assert state.config.lamarck_every == 1 and state.config.lamarck_steps == 2
+        return rows, (root / "champion.json").read_text()
+
+    first, second = run("a"), run("b")
+    assert first == second
+    assert sum(int(r["lamarck/tuned"]) for r in first[0]) >= 1  # it did tune

@@ -20,6 +20,7 @@ Topology = Literal["agent", "minimal"]
 StructuralRates = Literal["per_genome", "per_element"]
 DiversityTarget = Literal["stepwise", "anchored"]
 ControlledRate = Literal["weight", "add_edge", "add_node", "activation", "memory"]
+LamarckMethod = Literal["gradient", "ppo"]
 CONTROLLED_RATES: tuple[str, ...] = get_args(ControlledRate)
 """The mutation rates driven by the controller of Eq. 11 (removal rates follow additions)."""
 
@@ -201,6 +202,22 @@ class AgentConfig:
     rate by at most exp(K_I x clip) (a guard against the same wind-up, weaker than
     ``rate_increase_cap``: about 10.5 % up a generation); >= 0, 0 is off."""
 
+    # ------------------------------------------------------------- Lamarckian
+    lamarck_every: int = 0
+    """Lamarckian evolution: after every ``lamarck_every``-th generation the
+    ``lamarck_top`` best genomes (one per network) get a short fine-tuning of their
+    weights (the problem's ``refine``: :meth:`EpisodicProblem.refine
+    <torchagent.evaluation.EpisodicProblem.refine>`) on the generation's training
+    scenarios, and a tuned genome whose fitness is higher replaces its original (every
+    copy) in the population; 0 switches it off (the default)."""
+    lamarck_top: int = 2
+    """How many of the best genomes are fine-tuned each time; >= 1."""
+    lamarck_steps: int = 20
+    """The fine-tuning's budget: gradient updates, or PPO env steps; >= 1."""
+    lamarck_method: LamarckMethod = "gradient"
+    """``"gradient"`` (through a differentiable env: Pendulum-v1,
+    MountainCarContinuous-v0) or ``"ppo"`` (any env; stable-baselines3)."""
+
     # ----------------------------------------------------------------- checking
     def __post_init__(self) -> None:
         hints = get_type_hints(type(self))
@@ -251,6 +268,9 @@ class AgentConfig:
         _at_least(self, "diversity_floor", 0.0)
         if not self.alpha_i > 0.0:
             raise ValueError(f"alpha_i must be > 0, got {self.alpha_i}")
+        _at_least(self, "lamarck_every", 0)
+        _at_least(self, "lamarck_top", 1)
+        _at_least(self, "lamarck_steps", 1)
 
     # ------------------------------------------------------------------- helpers
     @property

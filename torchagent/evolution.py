@@ -112,6 +112,7 @@ class Agent:
                 )
         if executor is not None:
             use_executor(problem, executor)
+        _check_lamarck(problem, config)
         self.problem = problem
         self.state = EvolutionState(
             config=config,
@@ -222,6 +223,7 @@ class Agent:
             timings["evaluation"] = timings.get("evaluation", 0.0) + time.perf_counter() - t0
             stats = self.tell(ev)
             if stats is not None:
+                lamarck(self.state, self.problem, stats)
                 validate(self.state, self.problem, stats)
                 return stats
 
@@ -325,6 +327,64 @@ def validate(st: EvolutionState, problem: Problem | FitnessFn, stats: Stats | No
         stats["cost/validation_episodes"] = st.validation_episodes
         stats["cost/validation_env_steps"] = st.validation_env_steps
         stats["time/validation"] = time.perf_counter() - t0
+
+
+def _check_lamarck(problem: Problem | FitnessFn, config: AgentConfig) -> None:
+    if config.lamarck_every > 0 and not callable(getattr(problem, "refine", None)):
+        name = getattr(problem, "name", None) or type(problem).__name__
+        raise ValueError(
+            f"lamarck_every = {config.lamarck_every} needs a problem that fine-tunes genomes "
+            f"(a refine method, as EpisodicProblem has); {name!r} has none"
+        )
+
+
+def lamarck(st: EvolutionState, problem: Problem | FitnessFn, stats: Stats | None = None) -> int:
+    """Lamarckian step (``AgentConfig.lamarck_every``), after a generation: the
+    ``lamarck_top`` best genomes (one per network) are fine-tuned by the problem's
+    ``refine(genomes, rng, problem_state, method, steps)``, the tuned ones evaluated as any
+    new genome is (``problem.evaluate``, on the generation's scenarios), and a tuned genome
+    fitter than its original replaces every copy of it; the champion follows. Seeds come
+    from the run's generator, so a run is the same for a seed. Adds ``lamarck/tuned`` (how
+    many replaced their original) and ``lamarck/gain`` (their mean fitness gain) to
+    ``stats``; returns the count. :meth:`Agent.step` calls it; an ask/tell loop calls it
+    after each generation's last ``tell``."""
+    c = st.config
+    if c.lamarck_every < 1 or st.generation % c.lamarck_every != 0 or not st.genomes:
+        return 0
+    refine = getattr(problem, "refine", None)
+    assert callable(refine) and isinstance(problem, Problem)
+    t0 = time.perf_counter()
+    fit = st.fitness
+    chosen: dict[str, Genome] = {}
+    for i in np.argsort(-fit, kind="stable"):
+        if len(chosen) == c.lamarck_top or not np.isfinite(fit[i]):
+            break
+        chosen.setdefault(st.genomes[i].digest(), st.genomes[i])
+    originals = list(chosen.values())
+    tuned = list(refine(originals, st.rng, st.problem_state, c.lamarck_method, c.lamarck_steps))
+    fresh = [t for t, g in zip(tuned, originals, strict=True) if t.digest() != g.digest()]
+    ev = problem.evaluate(fresh, st.rng, st.problem_state) if fresh else Evaluation([])
+    st.evaluations += len(fresh)
+    st.episodes += ev.episodes
+    st.env_steps += ev.env_steps
+    scores = iter(ev.fitness)
+    swap: dict[str, Genome] = {}
+    gains: list[float] = []
+    for t, g in zip(tuned, originals, strict=True):
+        if t.digest() == g.digest():
+            continue
+        value = next(scores)
+        if math.isfinite(value) and value > fitness_of(g):
+            swap[g.digest()] = t.with_fitness(value)
+            gains.append(value - fitness_of(g))
+    if swap:
+        st.genomes = [swap.get(g.digest(), g) for g in st.genomes]
+        _update_champion(st)
+    if stats is not None:
+        stats["lamarck/tuned"] = len(swap)
+        stats["lamarck/gain"] = float(np.mean(gains)) if gains else 0.0
+        stats["time/lamarck"] = time.perf_counter() - t0
+    return len(swap)
 
 
 # ------------------------------------------------------------ ask / tell

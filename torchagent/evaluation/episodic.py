@@ -339,6 +339,83 @@ class EpisodicProblem:
         self.__dict__.update(state)
         self.executor = InProcess()
 
+    def refine(
+        self,
+        genomes: Sequence[Genome],
+        rng: np.random.Generator,
+        state: dict[str, Any],
+        method: str = "gradient",
+        steps: int = 20,
+    ) -> list[Genome]:
+        """Short fine-tunings of the weights, for Lamarckian evolution
+        (``AgentConfig.lamarck_every``): each genome is tuned on the generation's training
+        scenarios and the weights kept are those of the best mean return over them (the
+        start included, so a genome no update improved comes back as itself).
+
+        - ``"gradient"``: :func:`~torchagent.finetune.finetune_control` through
+          ``differentiable_env``, one update per episode (BPTT over the whole episode,
+          gradient norm clipped at 1, Adam at 0.01), ``steps`` updates.
+        - ``"ppo"``: :func:`~torchagent.finetune.finetune_ppo` for ``steps`` env steps on
+          the Gymnasium env ``name`` (its seed drawn from ``rng``), scored every
+          ``steps / 4`` env steps.
+
+        Raises:
+            ValueError: an unknown method, or ``"gradient"`` for a task without a
+                differentiable env.
+        """
+        seeds = self.scenario_seeds(rng, state)
+
+        def mean_return(g: Genome) -> float:
+            returns = self.episode_returns(g, seeds)
+            return float(returns.mean()) if np.isfinite(returns).all() else -math.inf
+
+        out: list[Genome] = []
+        if method == "gradient":
+            if self.differentiable_env is None:
+                raise ValueError(
+                    f"{self.name}: lamarck_method 'gradient' needs a differentiable env "
+                    f"(Pendulum-v1, MountainCarContinuous-v0); use 'ppo'"
+                )
+            from torchagent.finetune import finetune_control
+
+            env = self.differentiable_env(len(seeds))
+            for g in genomes:
+                result = finetune_control(
+                    g,
+                    env,
+                    seeds=seeds,
+                    horizon=self.max_steps or int(getattr(env, "max_episode_steps", 1000)),
+                    steps=steps,
+                    lr=0.01,
+                    gamma=1.0,
+                    clip=1.0,
+                    scale_observations=self.scale_observations,
+                    score=mean_return,
+                    score_every=1,
+                )
+                out.append(result.genome)
+            return out
+        if method == "ppo":
+            from torchagent.finetune.ppo import finetune_ppo
+
+            for g in genomes:
+                result = finetune_ppo(
+                    g,
+                    self.name,
+                    env_kwargs=dict(self.env_kwargs or {}),
+                    timesteps=steps,
+                    n_envs=min(8, max(1, steps // 64)),
+                    seed=int(rng.integers(2**31 - 1)),
+                    scale_observations=self.scale_observations,
+                    score=mean_return,
+                    score_every=max(1, steps // 4),
+                    eval_dtype=self.dtype,
+                    eval_backend=self.backend,
+                )
+                out.append(result.genome)
+            return out
+        raise ValueError(f"lamarck_method must be 'gradient' or 'ppo', got {method!r}")
+
     def episode_returns(self, genome: Genome, seeds: Sequence[int]) -> np.ndarray:
         """The return of ``genome`` on one episode per seed, all in one batch (for testing
         a champion on fresh seeds).

@@ -173,12 +173,7 @@ class _GenomeExtractor(nn.Module):
         """The genome's outputs (float64, in [0, 1]) at the window's last step."""
         frames = features.to(torch.float64).reshape(-1, self.window, self.width)
         frames = frames * self.obs_scale + self.obs_shift
-        self.module.reset_state()
-        y = frames.new_zeros(0)
-        for k in range(self.window):
-            y = self.module(frames[:, k])
-        self.module.reset_state()
-        return y
+        return self.module.network_window(frames)[:, -1]
 
     def forward_actor(self, features: Tensor) -> Tensor:
         return self.outputs(features).to(features.dtype)

@@ -213,6 +213,66 @@ class CompiledNetwork(nn.Module):
             ramps = list(self.is_ramp.split(self.node_sizes))
         return LayerPieces(blocks, weights, sources, targets, scales, ramps)
 
+    def _activate(self, v: Tensor, li: int, pieces: LayerPieces) -> Tensor:
+        """Eq. 1 on depth ``li``'s values ``v`` (any number of rows)."""
+        # A depth of one activation skips the others. The gains come from buffers of
+        # the network's dtype: exporters store a Python scalar as float32, off by 1e-7
+        # in a float64 program. The kinds are spelled as literals because TorchScript
+        # cannot read globals.
+        kind = self.layer_kind[li]
+        if kind == 0:  # _ALL_MOD_SIGMOID
+            o = torch.sigmoid(v * self.mod_sigmoid_scale)
+        elif kind == 1:  # _ALL_SIGMOID
+            o = torch.sigmoid(v)
+        elif kind == 2:  # _ALL_RAMP
+            o = torch.clamp(v, 0.0, 1.0)
+        elif kind == 3:  # _LOGISTIC_MIX
+            o = torch.sigmoid(v * pieces.scales[li + 1])
+        else:  # _RAMP_MIX
+            o = torch.where(
+                pieces.ramps[li + 1],
+                torch.clamp(v, 0.0, 1.0),
+                torch.sigmoid(v * pieces.scales[li + 1]),
+            )
+        return o
+
+    def network_window(self, frames: Tensor) -> Tensor:
+        """The outputs of episodes that start at ``frames[:, 0]``: ``(batch, T, n_inputs)``
+        observations in, ``(batch, T, n_outputs)`` out, what T calls of the stateful step
+        from a reset give (the same operations on every element; only the matrix products
+        run over ``batch * T`` rows at once, so they may round differently in the last
+        bit). Each depth is one product over all steps and its memory (Eq. 2) reads the
+        depth's input sums shifted by one and two steps, the first step standing for the
+        steps before it (U(t-1) = U(t-2) = U(t) at an episode's first step): T times fewer
+        kernel launches than T steps, what PPO's replay of an observation window needs."""
+        batch, steps = frames.size(0), frames.size(1)
+        obs = frames.reshape(batch * steps, self.n_inputs)
+        rows = obs.size(0)
+        pieces = self.layer_pieces()
+        parts = [obs, obs.new_ones(rows, 1)]
+        if self.n_const > 0:
+            parts.append(self.const_value.expand(rows, self.n_const))
+        values = torch.cat(parts, 1)
+        start = self.n_const
+        for li in range(self.n_layers):
+            n = self.node_sizes[li + 1]
+            end = start + n
+            if self.dense:
+                u = values.matmul(pieces.blocks[li])
+            else:
+                contrib = values.index_select(1, pieces.sources[li]) * pieces.weights[li]
+                u = obs.new_zeros(rows, n).index_add(1, pieces.targets[li], contrib)
+            v = u
+            if self.layer_memory[li]:
+                ut = u.view(batch, steps, n)
+                u1 = torch.cat([ut[:, :1], ut[:, :-1]], 1)
+                u2 = torch.cat([ut[:, :1], u1[:, :-1]], 1)
+                history = self.c1[start:end] * u1 + self.c2[start:end] * u2
+                v = (ut + history).view(rows, n)
+            values = torch.cat([values, self._activate(v, li, pieces)], 1)
+            start = end
+        return values.index_select(1, self.output_index).view(batch, steps, self.n_outputs)
+
     def network_step(
         self,
         obs: Tensor,
@@ -271,25 +331,7 @@ class CompiledNetwork(nn.Module):
                     v = u + history[li + 1]
                 else:
                     v = torch.where(first, u * self.keep[start:end], u + history[li + 1])
-            # A depth of one activation skips the others. The gains come from buffers of
-            # the network's dtype: exporters store a Python scalar as float32, off by 1e-7
-            # in a float64 program. The kinds are spelled as literals because TorchScript
-            # cannot read globals.
-            kind = self.layer_kind[li]
-            if kind == 0:  # _ALL_MOD_SIGMOID
-                o = torch.sigmoid(v * self.mod_sigmoid_scale)
-            elif kind == 1:  # _ALL_SIGMOID
-                o = torch.sigmoid(v)
-            elif kind == 2:  # _ALL_RAMP
-                o = torch.clamp(v, 0.0, 1.0)
-            elif kind == 3:  # _LOGISTIC_MIX
-                o = torch.sigmoid(v * pieces.scales[li + 1])
-            else:  # _RAMP_MIX
-                o = torch.where(
-                    pieces.ramps[li + 1],
-                    torch.clamp(v, 0.0, 1.0),
-                    torch.sigmoid(v * pieces.scales[li + 1]),
-                )
+            o = self._activate(v, li, pieces)
             values = torch.cat([values, o], 1)
             start = end
         return values.index_select(1, self.output_index), sums
