@@ -426,3 +426,23 @@ def _check_double_after_build(seed: int) -> None:
         out = [module(torch.tensor(x[None], dtype=torch.float64))[0].tolist() for x in xs]
     assert np.max(np.abs(np.array(out) - np.array(ref))) < 1e-12
     torch.jit.script(module)  # still scriptable
+
+
+@pytest.mark.parametrize("strategy", ["dense", "sparse"])
+def test_network_window_is_the_stateful_step_over_an_episode(strategy: str) -> None:
+    """CompiledNetwork.network_window (every step of an episode from a reset, one product
+    per depth) against T calls of the stateful module, both strategies, with gradients."""
+    rng = np.random.default_rng(11)
+    genomes, _ = evolved_genomes(rng, 8, n_in=3, n_out=2)
+    for g in genomes:
+        module = compile_genome(g, dtype=torch.float64, strategy=strategy)  # type: ignore[arg-type]
+        obs = torch.as_tensor(rng.normal(size=(4, 9, 3)))
+        module.reset_state()
+        want = torch.stack([module(obs[:, t]) for t in range(9)], 1)
+        got = module.network_window(obs)
+        assert got.shape == (4, 9, 2)
+        assert torch.allclose(got, want, rtol=0, atol=1e-13)
+        if module.weight.numel():  # the same gradients reach the weights
+            (grad_w,) = torch.autograd.grad(want.sum(), module.weight)
+            (grad_g,) = torch.autograd.grad(got.sum(), module.weight)
+            assert torch.allclose(grad_w, grad_g, rtol=1e-9, atol=1e-12)
