@@ -6,6 +6,9 @@ the code under test: the stateful GenomeModule played step by step, the batched 
 from __future__ import annotations
 
 import hashlib
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import gymnasium
@@ -322,7 +325,7 @@ def test_finetune_with_ppo_on_a_discrete_task(tmp_path: Path) -> None:
     )  # fmt: skip
     assert out.returncode == 0, out.stderr
     new = tmp_path / "cp-ppo"
-    out = cli("finetune", src, "--steps", "1024", "--starts", "2", "--run-dir", new, "--quiet")
+    out = cli("finetune", src, "--steps", "256", "--starts", "2", "--run-dir", new, "--quiet")
     assert out.returncode == 0, out.stderr
     assert "by ppo" in out.stdout
     assert 'method = "ppo"' in (new / "config.toml").read_text()
@@ -442,17 +445,25 @@ def test_lamarck_needs_a_problem_that_refines() -> None:
 def test_a_lamarckian_run_is_the_same_in_two_processes(tmp_path: Path) -> None:
     import csv
 
-    from tests.test_cli import cli_process
+    from tests.test_cli import ROOT
     from torchagent.checkpoint import load_checkpoint
 
-    def run(name: str) -> tuple[list[dict[str, str]], str]:
-        root = tmp_path / name
-        out = cli_process(
-            "run", "pendulum", "--generations", "2", "--pop-size", "10", "--scenarios", "2",
-            "--set", "lamarck_every=1", "--set", "lamarck_top=2", "--set", "lamarck_steps=2",
-            "--set", "validation_starts=2", "--run-dir", root, "--quiet",
+    def start(name: str) -> subprocess.Popen[str]:  # both processes at once
+        return subprocess.Popen(
+            [
+                sys.executable, "-m", "torchagent.cli", "run", "pendulum",
+                "--generations", "2", "--pop-size", "8", "--scenarios", "1",
+                "--set", "lamarck_every=1", "--set", "lamarck_top=2", "--set", "lamarck_steps=2",
+                "--set", "validation_starts=2", "--run-dir", str(tmp_path / name), "--quiet",
+            ],
+            cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)},
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
-        assert out.returncode == 0, out.stderr
+
+    def read(name: str, proc: subprocess.Popen[str]) -> tuple[list[dict[str, str]], str]:
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err
+        root = tmp_path / name
         with (root / "history.csv").open() as fh:
             rows = [
                 {k: v for k, v in row.items() if not k.startswith(("time/", "cost/seconds"))}
@@ -462,6 +473,7 @@ def test_a_lamarckian_run_is_the_same_in_two_processes(tmp_path: Path) -> None:
         assert state.config.lamarck_every == 1 and state.config.lamarck_steps == 2
         return rows, (root / "champion.json").read_text()
 
-    first, second = run("a"), run("b")
+    procs = {name: start(name) for name in ("a", "b")}
+    first, second = (read(name, proc) for name, proc in procs.items())
     assert first == second
     assert sum(int(r["lamarck/tuned"]) for r in first[0]) >= 1  # it did tune

@@ -866,6 +866,7 @@ def cmd_finetune(args: argparse.Namespace) -> None:
                 generator=torch.Generator().manual_seed(args.seed),
             )
         else:
+            rollout = max(8, min(2048, steps // starts))
             try:
                 from torchagent.finetune.ppo import finetune_ppo
             except ImportError as err:
@@ -881,7 +882,12 @@ def cmd_finetune(args: argparse.Namespace) -> None:
                 score=score,
                 score_every=max(steps // 20, 1_000),
                 seconds=args.seconds,
-                ppo={"learning_rate": lr},
+                # SB3's n_steps (2 048 an env) unless the budget is shorter: --steps holds.
+                ppo={
+                    "learning_rate": lr,
+                    "n_steps": rollout,
+                    "batch_size": min(64, rollout * starts),
+                },
                 critic_warmup=min(defaults["critic_warmup"], steps // 4),
                 eval_dtype=problem.dtype,
                 eval_backend=problem.backend,
