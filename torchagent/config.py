@@ -206,8 +206,8 @@ class AgentConfig:
     lamarck_every: int = 0
     """Lamarckian evolution: after every ``lamarck_every``-th generation the
     ``lamarck_top`` best genomes (one per network) get a short fine-tuning of their
-    weights (the problem's ``refine``: :meth:`EpisodicProblem.refine
-    <torchagent.evaluation.EpisodicProblem.refine>`) on the generation's training
+    weights (:func:`torchagent.finetune.lamarck.refine` for the env problems, or the
+    problem's own ``refine``) on the generation's training
     scenarios, and a tuned genome whose fitness is higher replaces its original (every
     copy) in the population; 0 switches it off (the default)."""
     lamarck_top: int = 2

@@ -329,19 +329,33 @@ def validate(st: EvolutionState, problem: Problem | FitnessFn, stats: Stats | No
         stats["time/validation"] = time.perf_counter() - t0
 
 
+def _refiner(problem: Problem | FitnessFn) -> Callable[..., Sequence[Genome]] | None:
+    """What fine-tunes the problem's genomes for :func:`lamarck`: its own ``refine``, else
+    for an episodic env problem :func:`torchagent.finetune.lamarck.refine`."""
+    own = getattr(problem, "refine", None)
+    if callable(own):
+        return own
+    if all(hasattr(problem, a) for a in ("scenario_seeds", "episode_returns", "env_kwargs")):
+        from torchagent.finetune.lamarck import refine
+
+        return lambda *args: refine(problem, *args)  # type: ignore[arg-type]
+    return None
+
+
 def _check_lamarck(problem: Problem | FitnessFn, config: AgentConfig) -> None:
-    if config.lamarck_every > 0 and not callable(getattr(problem, "refine", None)):
+    if config.lamarck_every > 0 and _refiner(problem) is None:
         name = getattr(problem, "name", None) or type(problem).__name__
         raise ValueError(
             f"lamarck_every = {config.lamarck_every} needs a problem that fine-tunes genomes "
-            f"(a refine method, as EpisodicProblem has); {name!r} has none"
+            f"(an episodic env problem, or one with a refine method); {name!r} is neither"
         )
 
 
 def lamarck(st: EvolutionState, problem: Problem | FitnessFn, stats: Stats | None = None) -> int:
     """Lamarckian step (``AgentConfig.lamarck_every``), after a generation: the
     ``lamarck_top`` best genomes (one per network) are fine-tuned by the problem's
-    ``refine(genomes, rng, problem_state, method, steps)``, the tuned ones evaluated as any
+    ``refine(genomes, rng, problem_state, method, steps)`` (an episodic env problem's by
+    :func:`torchagent.finetune.lamarck.refine`), the tuned ones evaluated as any
     new genome is (``problem.evaluate``, on the generation's scenarios), and a tuned genome
     fitter than its original replaces every copy of it; the champion follows. Seeds come
     from the run's generator, so a run is the same for a seed. Adds ``lamarck/tuned`` (how
@@ -351,8 +365,8 @@ def lamarck(st: EvolutionState, problem: Problem | FitnessFn, stats: Stats | Non
     c = st.config
     if c.lamarck_every < 1 or st.generation % c.lamarck_every != 0 or not st.genomes:
         return 0
-    refine = getattr(problem, "refine", None)
-    assert callable(refine) and isinstance(problem, Problem)
+    refine = _refiner(problem)
+    assert refine is not None and isinstance(problem, Problem)
     t0 = time.perf_counter()
     fit = st.fitness
     chosen: dict[str, Genome] = {}
