@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -242,8 +243,8 @@ def table(problems: list[str]) -> str:
         f"Mean return over {TEST_STARTS} test starts per run (seeds no run trains or "
         "validates on); budget per run as listed, on this 2-core machine.",
         "",
-        "| problem | budget | method | seed | test mean | test std | target | detail |",
-        "|---|---|---|---|---|---|---|---|",
+        "| problem | budget | method | seed | test mean | test std | target | load | detail |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for name in problems:
         for method in METHODS:
@@ -259,9 +260,10 @@ def table(problems: list[str]) -> str:
                     evolved = float(np.mean(rec["evolved_test"]))
                     detail += f", then {rec['finetune']} (evolved alone: {evolved:.1f})"
                 hit = "yes" if test.mean() >= TARGETS[name] else "no"
+                load = "/".join(f"{v:.1f}" for v in rec.get("load_average", []))
                 lines.append(
                     f"| {name} | {rec['budget']:.0f} s | {method} | {rec['seed']} | "
-                    f"{test.mean():.1f} | {test.std():.1f} | {hit} | {detail} |"
+                    f"{test.mean():.1f} | {test.std():.1f} | {hit} | {load} | {detail} |"
                 )
     return "\n".join(lines) + "\n"
 
@@ -309,6 +311,7 @@ def main() -> None:
                     if path.exists():
                         continue
                     print(f"{name} {method} seed {seed}: {budget:.0f} s", flush=True)
+                    load = os.getloadavg()[0]  # other work on the machine skews equal time
                     if method == "evolution":
                         rec = run_evolution(name, seed, budget)
                     elif method == "ppo":
@@ -317,6 +320,7 @@ def main() -> None:
                         rec = run_hybrid(name, seed, budget, args.evolve_share)
                         rec["evolve_share"] = args.evolve_share
                     rec.update({"problem": name, "method": method, "seed": seed, "budget": budget})
+                    rec["load_average"] = [load, os.getloadavg()[0]]
                     save(path, rec)
                     print(f"  test mean {np.mean(rec['test']):.1f}", flush=True)
     names = sorted({p.name.split("-")[0] for p in FOLDER.glob("*.json")})

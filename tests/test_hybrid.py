@@ -86,7 +86,7 @@ def test_the_window_replay_is_the_stateful_network() -> None:
             frames = [*frames[1:], obs[t]]
             want = module(torch.as_tensor(obs[t]))
             got = ext.outputs(torch.as_tensor(np.stack(frames, 1).reshape(5, -1)))
-            worst = max(worst, float((want - got).abs().max()))
+            worst = max(worst, float((want - got).detach().abs().max()))
     # One product over batch * T rows may round differently from T products over batch.
     assert worst < 1e-13
     assert checked >= 3  # the pool holds genomes that look back
