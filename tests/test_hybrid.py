@@ -477,3 +477,25 @@ def test_a_lamarckian_run_is_the_same_in_two_processes(tmp_path: Path) -> None:
     first, second = (read(name, proc) for name, proc in procs.items())
     assert first == second
     assert sum(int(r["lamarck/tuned"]) for r in first[0]) >= 1  # it did tune
+
+
+def test_lamarckian_ppo_refines_deterministically(cartpole_genome: Genome) -> None:
+    from torchagent.finetune.lamarck import refine
+
+    problem = registry.get("cartpole").build({"scenarios": 2, "validation_starts": 0})
+
+    def once() -> list[Genome]:
+        rng = np.random.default_rng(9)
+        state: dict[str, object] = {}
+        return refine(problem, [cartpole_genome], rng, state, "ppo", 128)  # type: ignore[arg-type]
+
+    first, second = once(), once()
+    assert first == second
+    (tuned,) = first
+    seeds = problem.scenario_seeds(np.random.default_rng(9), {})
+    mean = problem.episode_returns(tuned, seeds).mean()
+    assert mean >= problem.episode_returns(cartpole_genome, seeds).mean()  # kept the best
+    with pytest.raises(ValueError, match="differentiable env"):
+        refine(problem, [cartpole_genome], np.random.default_rng(0), {}, "gradient", 2)
+    with pytest.raises(ValueError, match="lamarck_method"):
+        refine(problem, [cartpole_genome], np.random.default_rng(0), {}, "sgd", 2)

@@ -77,12 +77,15 @@ def refine(
         from torchagent.finetune.ppo import finetune_ppo
 
         for g in genomes:
+            envs = min(8, max(1, steps // 64))
+            rollout = max(8, min(2048, steps // envs))  # SB3's 2 048 unless the budget is less
             result = finetune_ppo(
                 g,
                 problem.name,
                 env_kwargs=dict(problem.env_kwargs or {}),
                 timesteps=steps,
-                n_envs=min(8, max(1, steps // 64)),
+                n_envs=envs,
+                ppo={"n_steps": rollout, "batch_size": min(64, rollout * envs)},
                 seed=int(rng.integers(2**31 - 1)),
                 scale_observations=problem.scale_observations,
                 score=mean_return,
