@@ -241,7 +241,8 @@ def table(problems: list[str]) -> str:
         "# Evolve-then-finetune at equal wall time (benchmarks/hybrid.py)",
         "",
         f"Mean return over {TEST_STARTS} test starts per run (seeds no run trains or "
-        "validates on); budget per run as listed, on this 2-core machine.",
+        "validates on); budget per run as listed, on this 2-core machine; load: the 1-minute "
+        "load average at the run's start and end (2: both cores busy).",
         "",
         "| problem | budget | method | seed | test mean | test std | target | load | detail |",
         "|---|---|---|---|---|---|---|---|---|",
