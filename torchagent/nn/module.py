@@ -213,6 +213,13 @@ class CompiledNetwork(nn.Module):
             ramps = list(self.is_ramp.split(self.node_sizes))
         return LayerPieces(blocks, weights, sources, targets, scales, ramps)
 
+    def _input_sums(self, values: Tensor, li: int, n: int, pieces: LayerPieces) -> Tensor:
+        """U of depth ``li``'s ``n`` nodes from the values computed so far (any rows)."""
+        if self.dense:
+            return values.matmul(pieces.blocks[li])
+        contrib = values.index_select(1, pieces.sources[li]) * pieces.weights[li]
+        return values.new_zeros(values.size(0), n).index_add(1, pieces.targets[li], contrib)
+
     def _activate(self, v: Tensor, li: int, pieces: LayerPieces) -> Tensor:
         """Eq. 1 on depth ``li``'s values ``v`` (any number of rows)."""
         # A depth of one activation skips the others. The gains come from buffers of
@@ -257,11 +264,7 @@ class CompiledNetwork(nn.Module):
         for li in range(self.n_layers):
             n = self.node_sizes[li + 1]
             end = start + n
-            if self.dense:
-                u = values.matmul(pieces.blocks[li])
-            else:
-                contrib = values.index_select(1, pieces.sources[li]) * pieces.weights[li]
-                u = obs.new_zeros(rows, n).index_add(1, pieces.targets[li], contrib)
+            u = self._input_sums(values, li, n, pieces)
             v = u
             if self.layer_memory[li]:
                 ut = u.view(batch, steps, n)
@@ -315,11 +318,7 @@ class CompiledNetwork(nn.Module):
         for li in range(self.n_layers):
             n = self.node_sizes[li + 1]
             end = start + n
-            if self.dense:
-                u = values.matmul(pieces.blocks[li])
-            else:
-                contrib = values.index_select(1, pieces.sources[li]) * pieces.weights[li]
-                u = obs.new_zeros(batch, n).index_add(1, pieces.targets[li], contrib)
+            u = self._input_sums(values, li, n, pieces)
             sums.append(u)
             v = u
             if self.layer_memory[li]:
