@@ -9,9 +9,11 @@ fields and which evaluation settings differ from the defaults for its task, and 
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
+from torchagent.config import PRE_LONG_RUN
 from torchagent.problem import Problem
 from torchagent.registry import ProblemSpec
 
@@ -106,6 +108,18 @@ _PAPER_OVERRIDES: dict[str, dict[str, Any]] = {
 }
 
 
+# Where a paper benchmark's default AgentConfig differs from the library's, and why.
+_CONFIG_OVERRIDES: dict[str, dict[str, Any]] = {
+    # The controllers before issue #11 (the literal Eq. 7, 9 and 11 forms, per-element
+    # structural rates): chosen on the validation starts, seeds 0-4, 98.9, 98.7, 98.9, 98.8,
+    # 98.8 (test 93.9, 95.8, 96.9, 95.8, 94.9) against 98.8, 98.3, 98.6, 98.9 and 0.0 with
+    # the library's controllers, whose seed 4 stays at the do-nothing optimum (a network
+    # whose action is exactly 0, return 0) in all six variants tried (benchmarks/README.md,
+    # "The controllers over long runs"). ``--preset long_run`` runs the library's.
+    "mountain_car": dict(PRE_LONG_RUN),
+}
+
+
 def _paper_specs() -> list[ProblemSpec]:
     """The paper's Gym benchmarks, with its population sizes and generation counts."""
     from problems.gym_envs import PAPER_BENCHMARKS
@@ -116,7 +130,16 @@ def _paper_specs() -> list[ProblemSpec]:
         kwargs = f" {b.env_kwargs}" if b.env_kwargs else ""
         description = f"{b.env_id}{kwargs}: {b.description}"
         settings = _PAPER_OVERRIDES.get(b.name, {})
-        specs.append(env_spec(b.name, b.env_id, description, config, settings, b.env_kwargs))
+        spec = env_spec(
+            b.name,
+            b.env_id,
+            description,
+            {**config, **_CONFIG_OVERRIDES.get(b.name, {})},
+            settings,
+            b.env_kwargs,
+        )
+        # The paper preset starts from the paper's population and generations only.
+        specs.append(dataclasses.replace(spec, paper_config=config))
     return specs
 
 

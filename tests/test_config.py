@@ -6,26 +6,32 @@ import dataclasses
 
 import pytest
 
-from torchagent.config import CONTROLLED_RATES, AgentConfig
+from torchagent.config import CONTROLLED_RATES, PRE_LONG_RUN, AgentConfig
 
 
 def test_defaults_are_the_design_table() -> None:
     c = AgentConfig()
     assert (c.weight_rate, c.weight_rate_min, c.weight_rate_max) == (0.1, 0.01, 0.2)
-    assert (c.structural_rates, c.add_edge_rate, c.add_node_rate) == ("per_element", 0.007, 0.003)
+    # Expected additions per genome: what the release's per-element 0.007 and 0.003 give an
+    # Acrobot genome at the start (about 14 sources, 28 edges).
+    assert (c.structural_rates, c.add_edge_rate, c.add_node_rate) == ("per_genome", 0.1, 0.08)
     assert (c.tournament_entrants, c.tournament_winners) == (5, 2)
-    assert (c.k_d, c.k_i, c.beta_d, c.alpha_i) == (0.1, 0.1, 1.0, 1.1)
+    assert (c.k_d, c.k_i, c.beta_d, c.alpha_i) == (0.1, 0.1, 2.0, 1.1)
     assert (c.rate_increase_cap, c.diversity_target, c.size_invariant_diversity) == (
-        0.0,
-        "anchored",
-        False,
+        0.1,
+        "stepwise",
+        True,
     )
-    # The long-run settings: expected additions per genome, what the release's per-element
-    # 0.007 and 0.003 give an Acrobot genome at the start (about 14 sources, 28 edges).
-    lr = AgentConfig.long_run()
-    assert (lr.structural_rates, lr.add_edge_rate, lr.add_node_rate) == ("per_genome", 0.1, 0.08)
-    assert (lr.rate_increase_cap, lr.diversity_target, lr.beta_d) == (0.1, "stepwise", 2.0)
-    assert lr.size_invariant_diversity and lr.diversity_floor == 1.0
+    assert c.diversity_floor == 1.0 and c.improvement_clip == 0.0
+    assert AgentConfig.long_run() == c  # the old preset's name, now the defaults
+    # The defaults before issue #11, for comparisons: the release's per-element rates.
+    old = AgentConfig.from_dict(PRE_LONG_RUN)
+    assert (old.structural_rates, old.add_edge_rate, old.add_node_rate) == (
+        "per_element",
+        0.007,
+        0.003,
+    )
+    assert (old.beta_d, old.diversity_target, old.rate_increase_cap) == (1.0, "anchored", 0.0)
     # min(ceil(N / 10), 8): 200 -> 8, 30 -> 3, 11 -> 2
     assert c.niche_count == 8
     assert AgentConfig(population_size=30).niche_count == 3
@@ -40,7 +46,7 @@ def test_defaults_are_the_design_table() -> None:
         ({"population_size": 1}, "population_size"),
         ({"weight_rate": -0.1}, "weight_rate"),
         ({"add_node_rate": 1.5}, "add_node_rate"),
-        ({"add_edge_rate_min": 0.5}, "add_edge_rate_min"),
+        ({"add_edge_rate_min": 0.6}, "add_edge_rate_min"),
         ({"tournament_ratio_min": 0.7}, "tournament_ratio_min"),
         ({"tournament_winners": 5}, "tournament_winners"),
         ({"beta_d": 0.5}, "beta_d"),
@@ -122,3 +128,24 @@ def test_every_field_is_documented() -> None:
         ):
             documented.add(stmt.target.id)
     assert documented == {f.name for f in dataclasses.fields(AgentConfig)}
+
+
+def test_presets_of_a_problem_that_keeps_the_older_controllers() -> None:
+    """mountain_car's defaults keep the controllers of before issue #11 (chosen on its
+    validation starts); ``long_run`` gives it the library's, ``paper`` the paper's, and
+    every preset keeps the task's population and generations."""
+    from torchagent import registry
+    from torchagent.config import PAPER
+
+    spec = registry.get("mountain_car")
+    default, long_run, paper = (
+        AgentConfig.from_dict(spec.preset(p)[0]) for p in ("default", "long_run", "paper")
+    )
+    assert default == AgentConfig.from_dict(
+        {**PRE_LONG_RUN, "population_size": 50, "generations": 50}
+    )
+    assert long_run == AgentConfig(population_size=50, generations=50)
+    assert paper == AgentConfig.paper(population_size=50, generations=50)
+    assert paper.improvement_clip == PAPER["improvement_clip"] != default.improvement_clip
+    acrobot = registry.get("acrobot")
+    assert acrobot.preset("long_run") == acrobot.preset("default")

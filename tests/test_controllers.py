@@ -39,14 +39,15 @@ def test_diversity_is_the_mst_length_of_a_known_graph() -> None:
 
 
 def test_desired_diversity_decays_linearly() -> None:
-    # Eq. 7: D_d,t = D_0 (beta t_max - t) / (beta t_max).
-    assert adaptation.desired_diversity(100.0, 0, 50) == pytest.approx(100.0)
-    assert adaptation.desired_diversity(100.0, 25, 50) == pytest.approx(50.0)
-    assert adaptation.desired_diversity(100.0, 50, 50) == pytest.approx(0.0)
-    # beta = 2: 100 * (100 - 50) / 100 = 50 at the last generation.
-    assert adaptation.desired_diversity(100.0, 50, 50, beta_d=2.0) == pytest.approx(50.0)
+    # Eq. 7: D_d,t = D_0 (beta t_max - t) / (beta t_max); beta = 1 as the paper ran it.
+    assert adaptation.desired_diversity(100.0, 0, 50, beta_d=1.0) == pytest.approx(100.0)
+    assert adaptation.desired_diversity(100.0, 25, 50, beta_d=1.0) == pytest.approx(50.0)
+    assert adaptation.desired_diversity(100.0, 50, 50, beta_d=1.0) == pytest.approx(0.0)
+    # beta = 2 (the default): 100 * (100 - 50) / 100 = 50 at the last generation.
+    assert adaptation.desired_diversity(100.0, 50, 50) == pytest.approx(50.0)
     # Past beta t_max the target is held at 0, not negative.
-    assert adaptation.desired_diversity(100.0, 60, 50) == 0.0
+    assert adaptation.desired_diversity(100.0, 60, 50, beta_d=1.0) == 0.0
+    assert adaptation.desired_diversity(100.0, 101, 50) == 0.0
     with pytest.raises(ValueError, match="t_max"):
         adaptation.desired_diversity(1.0, 0, 0)
 
@@ -331,16 +332,29 @@ def test_d0_waits_for_a_generation_above_the_floor() -> None:
 
 def test_no_bloat_with_selection_off_and_rates_at_their_maxima() -> None:
     """Per genome, expected removals are 0.8 x expected additions of each kind at any size.
-    With a fitness of pure noise (no selection on structure) and every rate pinned at its
-    maximum, the mean hidden-node count of an Acrobot-sized population drifts by a handful
-    of nodes in 50 generations (measured: +9.9, +8.2, +9.8 for seeds 0-2 at population 60;
-    one lineage alone, +2.0 in 50 mutations); with the paper's literal per-element rates
-    (removal per hidden node against addition per edge) it runs away (+458 for seed 0)."""
+    With a fitness of pure noise (no selection on structure), every rate pinned at its
+    maximum and one niche (every genome equally likely a parent), the mean hidden-node
+    count of an Acrobot-sized population (population 60) moves by a node or two in 50
+    generations: measured -1.25, +1.47, +1.70 for seeds 0-2; one lineage alone, +2.0 in 50
+    mutations (the maxima add 0.2 nodes a genome and remove 0.16).
 
-    def grow(structural_rates: str, seed: int) -> float:
+    With the default speciation the same populations drift more, +5.3, +8.6, +4.5: the
+    niche anchors are the most unique genomes (II.C), and under noise the most unique are
+    mostly the largest (size is bounded below by the minimal network, not above; measured,
+    the anchors have 1.7 nodes more than the population on average), while fitness
+    sharing gives each niche about the same number of children whatever its member count,
+    so the lineages of large outliers are copied more often. That is the paper's
+    protection of novel structure, not the operators; it is bounded here too.
+
+    With the paper's literal per-element rates (removal per hidden node against addition
+    per edge) it runs away (+458 for seed 0)."""
+
+    def grow(structural_rates: str, seed: int, **changes: int) -> float:
         c = AgentConfig.paper() if structural_rates == "per_element" else AgentConfig.long_run()
         pinned = {f"{n}_rate": getattr(c, f"{n}_rate_max") for n in CONTROLLED_RATES}
-        config = c.replace(population_size=60, generations=50, k_i=0.0, k_d=0.0, **pinned)
+        config = c.replace(
+            population_size=60, generations=50, k_i=0.0, k_d=0.0, **pinned, **changes
+        )
         noise = np.random.default_rng(100 + seed)
         agent = Agent(
             lambda gs: noise.random(len(gs)).tolist(), config, seed=seed, n_inputs=6, n_outputs=3
@@ -348,8 +362,11 @@ def test_no_bloat_with_selection_off_and_rates_at_their_maxima() -> None:
         history = agent.run().history
         return history[-1]["size/hidden_mean"] - history[0]["size/hidden_mean"]
 
-    per_genome = [grow("per_genome", seed) for seed in range(3)]
-    assert float(np.mean(per_genome)) <= 12.0, per_genome
+    one_niche = [grow("per_genome", seed, max_niches=1) for seed in range(3)]
+    assert float(np.mean(one_niche)) <= 3.0, one_niche
+    assert max(one_niche) <= 4.0, one_niche
+    speciated = [grow("per_genome", seed) for seed in range(3)]
+    assert float(np.mean(speciated)) <= 12.0, speciated
     per_element = grow("per_element", 0)
     assert per_element >= 100.0, per_element
 

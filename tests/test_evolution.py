@@ -211,9 +211,11 @@ def test_only_new_genomes_are_evaluated() -> None:
     """No genome is evaluated again: an unchanged copy (an elite, a child no mutation
     touched) keeps its parent's fitness. The run draws only continuous values (weight
     changes, new edges with random weights; no crossover, removal, node splits or redrawn
-    activations, which can remake a genome seen before by chance), so a genome with the
-    structure key (weights included) of one evaluated in an earlier round is a copy whose
-    fitness was lost."""
+    activations, which can remake a genome seen before by chance: a crossover of a
+    genome's two children, one with a changed weight and one with a new edge, is that
+    genome again when it takes the other's weight), so a genome with the structure key
+    (weights included) of one evaluated in an earlier round is a copy whose fitness was
+    lost. One niche: stage 2 crosses the champions of different niches."""
     calls: list[int] = []
     seen: set[tuple[Any, ...]] = set()
     again: list[int] = []
@@ -230,6 +232,7 @@ def test_only_new_genomes_are_evaluated() -> None:
 
     config = small_config(
         crossover_rate=0.0,
+        max_niches=1,
         pruning=False,
         k_i=0.0,  # the rates below stay where they are set
         weight_rate=0.02,

@@ -974,9 +974,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--preset",
         choices=registry.PRESETS,
         default="default",
-        help="'default'; 'long_run': controllers held in range (AgentConfig.long_run()); "
-        "'paper': the paper's settings wherever it is explicit (AgentConfig.paper(), Eq. 13 "
-        "as written on 5 scenarios)",
+        help="'default': the problem's defaults; 'long_run': the same with the library's "
+        "controllers, held in their working range over long runs (the default everywhere "
+        "but mountain_car); 'paper': the paper's settings wherever it is explicit "
+        "(AgentConfig.paper(), Eq. 13 as written on 5 scenarios)",
     )
     run.add_argument(
         "--set", action="append", metavar="KEY=VALUE", help="override any AgentConfig field"

@@ -84,7 +84,7 @@ class AgentConfig:
     """Upper clamp of weight_rate under the controller of Eq. 11."""
     weight_sigma: float = 0.2
     """sigma_w, standard deviation of the weight mutation (Eq. 4); >= 0."""
-    structural_rates: StructuralRates = "per_element"
+    structural_rates: StructuralRates = "per_genome"
     """How the four structural rates count (II.F). ``'per_genome'``: ``add_edge_rate`` and
     ``add_node_rate`` are the expected additions per mutated genome, spread over its
     elements (each source node, each edge, is hit with ``rate / count``), and the expected
@@ -92,24 +92,25 @@ class AgentConfig:
     "slightly greater probability of complexification". ``'per_element'``: the paper's
     literal "for a given node/edge" (edges added per source node, removed per edge; nodes
     added per edge, removed per hidden node, each at its rate), whose additions outnumber
-    removals by E / (0.8 H) for nodes and grow with the network, so networks bloat."""
-    add_edge_rate: float = 0.007
-    """'per_element': the probability per source node (input, bias, hidden) of a new
-    outgoing edge (the authors' release); 'per_genome': new edges per mutated genome, in
-    expectation (:meth:`AgentConfig.long_run`: 0.1, what 0.007 per source node gives an
-    Acrobot genome at the start, about 14 sources); in [0, 1]."""
-    add_edge_rate_min: float = 0.005
+    removals by E / (0.8 H) for nodes and grow with the network, so networks bloat
+    (:meth:`AgentConfig.paper`)."""
+    add_edge_rate: float = 0.1
+    """'per_genome' (the default): new edges per mutated genome, in expectation (0.1 is
+    what the authors' 0.007 per source node gives an Acrobot genome at the start, about 14
+    sources); 'per_element': the probability per source node (input, bias, hidden) of a new
+    outgoing edge (the authors' release: 0.007, :meth:`AgentConfig.paper`); in [0, 1]."""
+    add_edge_rate_min: float = 0.07
     """Lower clamp of add_edge_rate."""
-    add_edge_rate_max: float = 0.1
+    add_edge_rate_max: float = 0.5
     """Upper clamp of add_edge_rate."""
-    add_node_rate: float = 0.003
-    """'per_element': the probability per edge of splitting it with a new hidden node (the
-    authors' release); 'per_genome': new hidden nodes per mutated genome, in expectation
-    (:meth:`AgentConfig.long_run`: 0.08, what 0.003 per edge gives an Acrobot genome at the
-    start, about 28 edges); in [0, 1]."""
-    add_node_rate_min: float = 0.002
+    add_node_rate: float = 0.08
+    """'per_genome' (the default): new hidden nodes per mutated genome, in expectation
+    (0.08 is what the authors' 0.003 per edge gives an Acrobot genome at the start, about 28
+    edges); 'per_element': the probability per edge of splitting it with a new hidden node
+    (the authors' release: 0.003, :meth:`AgentConfig.paper`); in [0, 1]."""
+    add_node_rate_min: float = 0.05
     """Lower clamp of add_node_rate."""
-    add_node_rate_max: float = 0.05
+    add_node_rate_max: float = 0.2
     """Upper clamp of add_node_rate."""
     removal_factor: float = 0.8
     """Removals as a fraction of the matching additions (II.F: 80%); in [0, 1]."""
@@ -160,29 +161,31 @@ class AgentConfig:
     # -------------------------------------------------------------- controllers
     k_d: float = 0.1
     """K_D, gain of the diversity controller (Eq. 9); >= 0, 0 switches it off."""
-    beta_d: float = 1.0
-    """beta_D, slowness of the desired-diversity decay (Eq. 7); >= 1. At 1 the desired
-    diversity reaches 0 at the last generation; at 2 it ends at D_0 / 2, "a lower bound to
-    the diversity retained" (III.A)."""
+    beta_d: float = 2.0
+    """beta_D, slowness of the desired-diversity decay (Eq. 7); >= 1. At 1 (the paper's
+    runs) the desired diversity reaches 0 at the last generation; at 2 (the default) it
+    ends at half its start, "a lower bound to the diversity retained" (III.A)."""
     normalise_diversity: bool = True
     """Divide D_t - D_d,t by D_0 in Eq. 9 (default). The literal form (False) moves the
     ratio by exp(-K_D x hundreds) at N = 200 and pins it to a bound in one generation."""
-    diversity_target: DiversityTarget = "anchored"
+    diversity_target: DiversityTarget = "stepwise"
     """What D_t is held to in Eq. 9. ``'anchored'``: Eq. 7 as written, D_d,t = D_0 (beta_D
     t_max - t) / (beta_D t_max), the difference normalised by D_0. The initial population
     is random and unselected, and selection takes its diversity down by a factor 3 to 5 in
     the first generations to a level mutation and selection then hold (measured on Acrobot:
     0.2 D_0), so the anchored target stays out of reach and the ratio sits at its upper
-    bound for most of a run. ``'stepwise'``: the same schedule applied as the rate at which
+    bound for most of a run (:meth:`AgentConfig.paper`). ``'stepwise'`` (the default): the
+    same schedule applied as the rate at which
     diversity may fall, D_d,t = D_{t-1} (beta_D t_max - t) / (beta_D t_max - t + 1) (Eq. 7's
     one-generation step from the measured D_{t-1}), the difference normalised by D_{t-1}:
     faster loss raises the ratio, a steady or rising diversity lowers it."""
-    size_invariant_diversity: bool = False
+    size_invariant_diversity: bool = True
     """Measure D_t for the controller of Eq. 9 in units of the population's size at D_0:
     the MST length times s_0 / s_t, with s the mean weighted size of the count vectors
     (alpha_P x nodes + alpha_E x edges). Eq. 5 sums counts, so the raw MST grows with the
-    networks; this keeps D_t a measure of how different they are. False: the raw Eq. 6."""
-    diversity_floor: float = 0.0
+    networks; this keeps D_t a measure of how different they are (the default). False: the
+    raw Eq. 6."""
+    diversity_floor: float = 1.0
     """D_0 of Eq. 7 is the diversity of the first generation whose D_t exceeds this floor
     (Eq. 5 units: one node or edge of difference is 0.5); until then Eq. 9 is not applied.
     A seed genome's copies, or the minimal topology, start with D_t = 0 or nearly; >= 0."""
@@ -190,17 +193,18 @@ class AgentConfig:
     """K_I, gain of the mutation-rate controller (Eq. 11); >= 0, 0 switches it off."""
     alpha_i: float = 1.1
     """alpha_I, scale of fitness differences in the improvement metric (Eq. 10); > 0."""
-    rate_increase_cap: float = 0.0
+    rate_increase_cap: float = 0.1
     """Cap on the relative difference (I_av - I_be) / I_be when it raises the rates in
     Eq. 11, as the authors' release caps it (``change_I = min(change_I, 0.1)``): a rate
     rises by at most exp(K_I x cap), about 1 % per generation. Decreases are not capped
     (I_be > I_av >= 0 keeps them within exp(-K_I)). I_be is near 0 whenever the best
     fitness stalls, and uncapped the rates then wind up to their bounds; >= 0, 0 is the
-    literal (uncapped) form."""
-    improvement_clip: float = 1.0
+    literal (uncapped) form (:meth:`AgentConfig.paper`)."""
+    improvement_clip: float = 0.0
     """A symmetric bound on |(I_be - I_av) / I_be| in Eq. 11, so one generation changes a
     rate by at most exp(K_I x clip) (a guard against the same wind-up, weaker than
-    ``rate_increase_cap``: about 10.5 % up a generation); >= 0, 0 is off."""
+    ``rate_increase_cap``: about 10.5 % up a generation; the default before the cap); >= 0,
+    0 is off (the default)."""
 
     # ------------------------------------------------------------- Lamarckian
     lamarck_every: int = 0
@@ -291,13 +295,13 @@ class AgentConfig:
 
     @classmethod
     def long_run(cls, **changes: Any) -> AgentConfig:
-        """The settings that keep the controllers in their working range over long runs
-        (issue #11): per-genome structural rates with matched removals, Eq. 11's raise
-        capped at 0.1 as the authors' release caps it, a size-invariant D_t held to Eq. 7
-        as a rate (``diversity_target = 'stepwise'``), beta_D = 2, a D_0 floor. Not yet the
-        default: measured on Acrobot (5 seeds) they hold the ratio off its bounds and the
-        networks to their size with the same scores, but the benchmarks on the other tasks
-        are not in (benchmarks/controllers.py, benchmarks/ablations.py).
+        """The defaults (``--preset long_run`` gives them on any registered problem, also
+        where a problem's own defaults keep the older controllers): since issue #11 they are
+        the settings that keep the controllers in their working range over long runs
+        (per-genome structural rates with matched removals, Eq. 11's raise capped at 0.1 as
+        the authors' release caps it, a size-invariant D_t held to Eq. 7 as a rate, beta_D =
+        2, a D_0 floor). README, "Controllers that hold over long runs", has what they were
+        measured against.
 
         Raises:
             ValueError: an unknown field or an invalid value.
@@ -401,22 +405,16 @@ PAPER: dict[str, Any] = {
 }
 """The fields of :meth:`AgentConfig.paper` that differ from the defaults."""
 
-LONG_RUN: dict[str, Any] = {
-    "structural_rates": "per_genome",
-    "add_edge_rate": 0.1,
-    "add_edge_rate_min": 0.07,
-    "add_edge_rate_max": 0.5,
-    "add_node_rate": 0.08,
-    "add_node_rate_min": 0.05,
-    "add_node_rate_max": 0.2,
-    "beta_d": 2.0,
-    "diversity_target": "stepwise",
-    "size_invariant_diversity": True,
-    "diversity_floor": 1.0,
-    "rate_increase_cap": 0.1,
-    "improvement_clip": 0.0,
+LONG_RUN: dict[str, Any] = {}
+"""The fields of :meth:`AgentConfig.long_run` that differ from the defaults: none since the
+long-run settings became the defaults."""
+
+PRE_LONG_RUN: dict[str, Any] = {
+    **{k: v for k, v in PAPER.items() if k not in ("normalise_diversity", "improvement_clip")},
+    "improvement_clip": 1.0,
 }
-"""The fields of :meth:`AgentConfig.long_run` that differ from the defaults."""
+"""The defaults of torchagent before issue #11 (every run directory and checkpoint of that
+time records them in full, so it resumes as it ran); for comparisons."""
 
 LEGACY: dict[str, Any] = {
     "structural_rates": "per_element",

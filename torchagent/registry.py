@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from typing import Any
 
-from torchagent.config import LONG_RUN, PAPER
+from torchagent.config import LONG_RUN, PAPER, PRE_LONG_RUN
 from torchagent.problem import Problem
 
 PRESETS = ("default", "long_run", "paper")
@@ -61,9 +61,10 @@ class ProblemSpec:
 
     def preset(self, name: str) -> tuple[dict[str, Any], dict[str, Any]]:
         """The AgentConfig fields and the evaluation settings of preset ``name``:
-        ``"default"`` (this spec's ``config`` and ``settings``), ``"long_run"``
-        (:meth:`torchagent.config.AgentConfig.long_run` under them) or ``"paper"``
-        (:data:`torchagent.config.PAPER` with the task's paper settings).
+        ``"default"`` (this spec's ``config`` and ``settings``), ``"long_run"`` (the same
+        with the library's default controllers: a controller field the spec sets to its
+        pre-issue-#11 value, :data:`torchagent.config.PRE_LONG_RUN`, is dropped) or
+        ``"paper"`` (:data:`torchagent.config.PAPER` with the task's paper settings).
 
         Raises:
             ValueError: an unknown preset.
@@ -71,7 +72,12 @@ class ProblemSpec:
         if name == "default":
             return dict(self.config), dict(self.settings)
         if name == "long_run":
-            return {**LONG_RUN, **self.config}, dict(self.settings)
+            kept = {
+                k: v
+                for k, v in self.config.items()
+                if k not in PRE_LONG_RUN or v != PRE_LONG_RUN[k]
+            }
+            return {**LONG_RUN, **kept}, dict(self.settings)
         if name == "paper":
             config = self.config if self.paper_config is None else self.paper_config
             settings = self.settings if self.paper_settings is None else self.paper_settings
