@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from torchagent import registry
-from torchagent.config import AgentConfig
+from torchagent.config import LEGACY, AgentConfig
 from torchagent.evaluation import EpisodicProblem
 from torchagent.evaluation.seeds import held_out_seeds
 from torchagent.evolution import Agent
@@ -77,7 +77,7 @@ def run(
     """
     changes = dict(changes or {})
     spec = registry.get(problem)
-    tag = {**changes, **({"preset": preset} if preset else {})}
+    tag = {**changes, **({"preset": preset} if preset not in (None, "default") else {})}
     path = record_path(folder, problem, seed, changes, preset)
     config, settings = expected(problem, changes, preset)
     old = current(path, config, settings)
@@ -131,8 +131,9 @@ def record_path(
     changes: Mapping[str, Any] | None = None,
     preset: str | None = None,
 ) -> Path:
-    """Where the record of a run lies (:func:`run_name` of its changes and preset)."""
-    tag = {**(changes or {}), **({"preset": preset} if preset else {})}
+    """Where the record of a run lies (:func:`run_name` of its changes and preset; the
+    ``default`` preset is no preset, so every script finds the same default runs)."""
+    tag = {**(changes or {}), **({"preset": preset} if preset not in (None, "default") else {})}
     return RESULTS / folder / f"{run_name(problem, seed, tag)}.json"
 
 
@@ -160,14 +161,41 @@ def expected(
     return config, settings
 
 
+ADDED_OFF = {
+    "lamarck_every": 0,
+    "lamarck_top": 2,
+    "lamarck_steps": 20,
+    "lamarck_method": "gradient",
+}
+"""Config fields added after records were first made, at the values that mean what a run
+without them did (no Lamarckian step): a record that lacks them ran with these."""
+
+
 def current(path: Path, config: AgentConfig, settings: Mapping[str, Any]) -> dict[str, Any] | None:
-    """The record at ``path`` if it exists and was made with this config and these settings."""
+    """The record at ``path`` if it exists and was made with this config and these settings
+    (a field the record predates counts at the value that means what the run did:
+    :data:`ADDED_OFF`, and :data:`torchagent.config.LEGACY` for the controller fields)."""
     if not path.is_file():
         return None
     old = dict(json.loads(path.read_text()))
-    if old.get("config") == config.to_dict() and old.get("settings") == dict(settings):
+    made = {**ADDED_OFF, **LEGACY, **old.get("config", {})}
+    if made == config.to_dict() and old.get("settings") == dict(settings):
         return old
     return None
+
+
+def recorded(
+    folder: str,
+    problem: str,
+    seed: int,
+    changes: Mapping[str, Any] | None = None,
+    *,
+    preset: str | None = None,
+) -> dict[str, Any] | None:
+    """The run's record if one made with today's settings exists (nothing is run)."""
+    changes = dict(changes or {})
+    config, settings = expected(problem, changes, preset)
+    return current(record_path(folder, problem, seed, changes, preset), config, settings)
 
 
 def _plain(value: Any) -> float:

@@ -13,10 +13,14 @@ reports the training champion's fitness and the run champion's mean over 100 tes
 ``benchmarks/results/records/``, reused when present and made with today's defaults (the
 runs at every default are ``benchmarks/controllers.py``'s too). The tables go to
 ``benchmarks/results/ablations.md`` and a picture to ``benchmarks/results/ablations.png``.
-The committed Table II was measured before the test starts had their own seed range: its
-"unseen" starts were 100 training-range seeds the runs never trained on.
 
-Run: ``python benchmarks/ablations.py [--seeds 0 1 ...] [--tables 2 3]``.
+A table is built from whatever records exist: ``--run-problems`` names the problems whose
+missing runs are made now (default: every problem of the tables asked for), and a cell says
+how many seeds it has. LunarLander's 20 runs of 20 minutes each do not fit in one working
+session on 2 cores; the table grows across sessions.
+
+Run: ``python benchmarks/ablations.py [--seeds 0 1 ...] [--tables 2 3] [--run-problems
+acrobot mountain_car]``.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _runs import RESULTS, mean_std, run  # noqa: E402
+from _runs import RESULTS, mean_std, recorded, run  # noqa: E402
 
 TABLE2 = {
     "K_D on, K_I on": {},
@@ -50,21 +54,39 @@ PAPER3 = {
 }
 
 
-def table2(seeds: list[int]) -> tuple[list[str], dict[str, list[dict[str, Any]]]]:
-    runs = {name: [run("records", "acrobot", s, ch) for s in seeds] for name, ch in TABLE2.items()}
+def _records(
+    problem: str, seeds: list[int], changes: dict[str, Any], make: bool
+) -> list[dict[str, Any]]:
+    """The runs of ``problem`` with ``changes`` over ``seeds``: made now where missing if
+    ``make``, else only those already recorded."""
+    if make:
+        return [run("records", problem, s, changes) for s in seeds]
+    found = [recorded("records", problem, s, changes) for s in seeds]
+    return [r for r in found if r is not None]
+
+
+def _cell(records: list[dict[str, Any]], key: str, seeds: list[int]) -> str:
+    if not records:
+        return "not run"
+    text = mean_std([r[key] for r in records])
+    return text if len(records) == len(seeds) else f"{text} ({len(records)} seeds)"
+
+
+def table2(seeds: list[int], make: bool) -> tuple[list[str], dict[str, list[dict[str, Any]]]]:
+    runs = {name: _records("acrobot", seeds, ch, make) for name, ch in TABLE2.items()}
     lines = [
         "| Acrobot-v1 | training fitness | 100 test starts | the paper |",
         "|---|---|---|---|",
     ]
     for name, records in runs.items():
         lines.append(
-            f"| {name} | {mean_std([r['train_fitness'] for r in records])} | "
-            f"{mean_std([r['test_mean'] for r in records])} | {PAPER2.get(name, '-')} |"
+            f"| {name} | {_cell(records, 'train_fitness', seeds)} | "
+            f"{_cell(records, 'test_mean', seeds)} | {PAPER2.get(name, '-')} |"
         )
-    return lines, runs
+    return lines, {k: v for k, v in runs.items() if v}
 
 
-def table3(seeds: list[int]) -> tuple[list[str], dict[str, list[dict[str, Any]]]]:
+def table3(seeds: list[int], make: set[str]) -> tuple[list[str], dict[str, list[dict[str, Any]]]]:
     lines = [
         "| problem | memory on: training | on: test | memory off: training | off: test "
         "| the paper (on / off) |",
@@ -72,15 +94,13 @@ def table3(seeds: list[int]) -> tuple[list[str], dict[str, list[dict[str, Any]]]
     ]
     runs: dict[str, list[dict[str, Any]]] = {}
     for problem in TABLE3:
-        on = [run("records", problem, s) for s in seeds]
-        off = [run("records", problem, s, {"memory": False}) for s in seeds]
+        on = _records(problem, seeds, {}, problem in make)
+        off = _records(problem, seeds, {"memory": False}, problem in make)
         runs[f"{problem} on"], runs[f"{problem} off"] = on, off
-        cells = [
-            mean_std([r[k] for r in rs]) for rs in (on, off) for k in ("train_fitness", "test_mean")
-        ]
+        cells = [_cell(rs, k, seeds) for rs in (on, off) for k in ("train_fitness", "test_mean")]
         paper = " / ".join(PAPER3[problem])
         lines.append(f"| {problem} | {' | '.join(cells)} | {paper} |")
-    return lines, runs
+    return lines, {k: v for k, v in runs.items() if v}
 
 
 def draw(groups: dict[str, list[dict[str, Any]]], png: Path) -> None:
@@ -111,15 +131,22 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", nargs="+", type=int, default=list(range(10)))
     parser.add_argument("--tables", nargs="+", type=int, default=[2, 3])
+    parser.add_argument(
+        "--run-problems",
+        nargs="*",
+        default=None,
+        help="problems whose missing runs are made now (default: all; none: only read)",
+    )
     args = parser.parse_args(argv)
+    make = set(TABLE3) if args.run_problems is None else set(args.run_problems)
     out = ["# The paper's ablations, reproduced", ""]
     groups: dict[str, list[dict[str, Any]]] = {}
     if 2 in args.tables:
-        lines, runs = table2(args.seeds)
+        lines, runs = table2(args.seeds, "acrobot" in make)
         out += [f"## Table II: the controllers (seeds {args.seeds})", "", *lines, ""]
         groups.update({f"acrobot {k}": v for k, v in runs.items()})
     if 3 in args.tables:
-        lines, runs = table3(args.seeds)
+        lines, runs = table3(args.seeds, make)
         out += [f"## Table III: memory nodes (seeds {args.seeds})", "", *lines, ""]
         groups.update(runs)
     text = "\n".join(out)

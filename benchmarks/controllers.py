@@ -2,8 +2,8 @@
 their working range, and do the networks stay their size?
 
 For each problem (Acrobot-v1, MountainCarContinuous-v0, LunarLander-v3 at the settings of
-``torchagent run PROBLEM --preset P``, ``--preset long_run`` by default) and seeds 0-4, one
-run; the script draws one figure per problem with the
+``torchagent run PROBLEM --preset P``, the defaults unless ``--preset`` names another) and
+seeds 0-4, one run; the script draws one figure per problem with the
 median and the range over seeds of: best and mean fitness, the tournament ratio N_W / N_T
 (Eq. 9), every controlled rate relative to its start (Eq. 11), D_t against D_d,t (Eq. 6-7,
 as the controller sees them), and the mean nodes and edges per genome; and prints, per run,
@@ -117,7 +117,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--problems", nargs="+", default=list(PROBLEMS))
     parser.add_argument("--seeds", nargs="+", type=int, default=list(range(5)))
-    parser.add_argument("--preset", default="long_run", help="default, long_run or paper")
+    parser.add_argument("--preset", default="default", help="default or paper")
     args = parser.parse_args(argv)
     for problem in args.problems:
         records = [run("records", problem, seed, preset=args.preset) for seed in args.seeds]

@@ -33,7 +33,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _runs import RESULTS, current, expected, mean_std, record_path, run, save  # noqa: E402
+from _runs import RESULTS, mean_std, run, save  # noqa: E402
+from _runs import recorded as recorded_run  # noqa: E402
 
 NEAT_SEEDS = {"mountain_car": 5, "acrobot": 5, "lunar_lander": 5}
 """neat-python's runs: seeds 0 .. n-1 per problem."""
@@ -85,16 +86,11 @@ PAPER_ROWS: dict[str, list[tuple[str, str, str]]] = {
 fitness (the best genome's score on its 5 scenarios), not held-out scores."""
 
 
-def _preset(name: str) -> str | None:
-    return None if name == "default" else name
-
-
 def recorded(problem: str, preset: str) -> list[dict[str, Any]]:
     """The records of ``problem`` under ``preset`` that exist and were made with today's
     settings, by seed (no run is made; a stale record is left out)."""
-    config, settings = expected(problem, {}, _preset(preset))
     found = (
-        current(record_path(FOLDER, problem, seed, preset=_preset(preset)), config, settings)
+        recorded_run(FOLDER, problem, seed, preset=preset)
         for seed in range(SEEDS[preset].get(problem, 0))
     )
     return [r for r in found if r is not None]
@@ -284,7 +280,7 @@ def main() -> None:
         if preset == "neat-python":
             r = neat_run(problem, seed)
         else:
-            r = run(FOLDER, problem, seed, preset=_preset(preset))
+            r = run(FOLDER, problem, seed, preset=preset)
         print(
             f"{problem} {preset} seed {seed}: train {r['train_fitness']:.2f} "
             f"test {r.get('test_mean', float('nan')):.2f} {r['seconds']:.0f} s",

@@ -50,9 +50,20 @@ def say(line: str = "") -> None:
     LINES.append(line)
 
 
+QUICK_START_WORK = {
+    "progressive": False,
+    "scenarios": 5,
+    "schedule": "fixed",
+    "validation_starts": 0,
+}
+"""The issue's Acrobot work: every genome on the same 5 scenarios, no validation (the
+quick start of the time; the defaults now draw 10 fresh scenarios a generation and
+validate)."""
+
+
 def _acrobot(threads: int = 1) -> tuple[EpisodicProblem, AgentConfig]:
     spec = registry.get("acrobot")
-    problem = spec.build({"progressive": False, "scenarios": 5})
+    problem = spec.build(QUICK_START_WORK)
     assert isinstance(problem, EpisodicProblem)
     problem.threads = threads
     return problem, AgentConfig.from_dict({**spec.config, "population_size": 200})
@@ -145,12 +156,12 @@ from torchagent import registry
 from torchagent.config import AgentConfig
 from torchagent.evolution import Agent
 spec = registry.get("acrobot")
-problem = spec.build({"progressive": False, "scenarios": 5})
+problem = spec.build(WORK)
 agent = Agent(problem, AgentConfig.from_dict({**spec.config, "population_size": 200}), seed=0)
 start = time.perf_counter()
 agent.step()
 print(time.perf_counter() - start)
-"""
+""".replace("WORK", repr(QUICK_START_WORK))
 
 
 def kernel_cache() -> None:
@@ -192,6 +203,10 @@ def quick_start() -> None:
             "--scenarios",
             "5",
             "--full-evaluation",
+            "--set",
+            "schedule=fixed",
+            "--set",
+            "validation_starts=0",
             "--seed",
             "0",
         ]
@@ -206,7 +221,8 @@ def quick_start() -> None:
         )
         seconds = time.perf_counter() - start
     say(
-        f"torchagent run acrobot (population 200, 50 generations, 5 scenarios): "
+        f"torchagent run acrobot (population 200, 50 generations, the same 5 scenarios, no "
+        f"validation): "
         f"{seconds:.1f} s end to end; {out.stdout.strip().splitlines()[-1]}"
     )
 
