@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from torchagent import registry
-from torchagent.config import LEGACY, AgentConfig
+from torchagent.config import DEFAULTS, LEGACY, AgentConfig
 from torchagent.evaluation import EpisodicProblem
 from torchagent.evaluation.seeds import held_out_seeds
 from torchagent.evolution import Agent
@@ -77,7 +77,7 @@ def run(
     """
     changes = dict(changes or {})
     spec = registry.get(problem)
-    tag = {**changes, **({"preset": preset} if preset not in (None, "default") else {})}
+    tag = _tag(changes, preset)
     path = record_path(folder, problem, seed, changes, preset)
     config, settings = expected(problem, changes, preset)
     old = current(path, config, settings)
@@ -131,10 +131,14 @@ def record_path(
     changes: Mapping[str, Any] | None = None,
     preset: str | None = None,
 ) -> Path:
-    """Where the record of a run lies (:func:`run_name` of its changes and preset; the
-    ``default`` preset is no preset, so every script finds the same default runs)."""
-    tag = {**(changes or {}), **({"preset": preset} if preset not in (None, "default") else {})}
-    return RESULTS / folder / f"{run_name(problem, seed, tag)}.json"
+    """Where the record of a run lies (:func:`run_name` of its changes and preset)."""
+    return RESULTS / folder / f"{run_name(problem, seed, _tag(changes or {}, preset))}.json"
+
+
+def _tag(changes: Mapping[str, Any], preset: str | None) -> dict[str, Any]:
+    """What names a run: its changes and its preset, the ``default`` preset being no preset
+    (so every script finds the same default runs)."""
+    return {**changes, **({"preset": preset} if preset not in (None, "default") else {})}
 
 
 def save(path: Path, record: dict[str, Any]) -> dict[str, Any]:
@@ -162,13 +166,11 @@ def expected(
 
 
 ADDED_OFF = {
-    "lamarck_every": 0,
-    "lamarck_top": 2,
-    "lamarck_steps": 20,
-    "lamarck_method": "gradient",
+    name: getattr(DEFAULTS, name)
+    for name in ("lamarck_every", "lamarck_top", "lamarck_steps", "lamarck_method")
 }
-"""Config fields added after records were first made, at the values that mean what a run
-without them did (no Lamarckian step): a record that lacks them ran with these."""
+"""Config fields added after records were first made, at their defaults, which mean what a
+run without them did (no Lamarckian step): a record that lacks them ran with these."""
 
 
 def current(path: Path, config: AgentConfig, settings: Mapping[str, Any]) -> dict[str, Any] | None:

@@ -138,8 +138,9 @@ def _paper_specs() -> list[ProblemSpec]:
             settings,
             b.env_kwargs,
         )
-        # The paper preset starts from the paper's population and generations only.
-        specs.append(dataclasses.replace(spec, paper_config=config))
+        # The long_run and paper presets start from the paper's population and
+        # generations only (not from a controller override of the defaults).
+        specs.append(dataclasses.replace(spec, long_run_config=config, paper_config=config))
     return specs
 
 

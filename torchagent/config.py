@@ -306,7 +306,7 @@ class AgentConfig:
         Raises:
             ValueError: an unknown field or an invalid value.
         """
-        return cls.from_dict({**LONG_RUN, **changes})
+        return cls.from_dict(changes)
 
     @classmethod
     def paper(cls, **changes: Any) -> AgentConfig:
@@ -404,10 +404,6 @@ PAPER: dict[str, Any] = {
     "improvement_clip": 0.0,
 }
 """The fields of :meth:`AgentConfig.paper` that differ from the defaults."""
-
-LONG_RUN: dict[str, Any] = {}
-"""The fields of :meth:`AgentConfig.long_run` that differ from the defaults: none since the
-long-run settings became the defaults."""
 
 PRE_LONG_RUN: dict[str, Any] = {
     **{k: v for k, v in PAPER.items() if k not in ("normalise_diversity", "improvement_clip")},

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from typing import Any
 
-from torchagent.config import LONG_RUN, PAPER, PRE_LONG_RUN
+from torchagent.config import PAPER
 from torchagent.problem import Problem
 
 PRESETS = ("default", "long_run", "paper")
@@ -44,6 +44,8 @@ class ProblemSpec:
         run_options: keyword arguments of ``make`` that are run settings, not part of the
             result (for example ``device``): given only when the user sets them.
         env_id: the Gymnasium env behind it, if any.
+        long_run_config: the task's part of the ``long_run`` preset (the library's
+            controllers) where ``config`` sets controller fields of its own; None: ``config``.
         paper_config, paper_settings: the task's part of the ``paper`` preset (the
             paper's population and generations; its evaluation settings) where they differ
             from ``config`` and ``settings``; None: the same.
@@ -56,15 +58,15 @@ class ProblemSpec:
     settings: Mapping[str, Any] = field(default_factory=dict)
     run_options: tuple[str, ...] = ()
     env_id: str | None = None
+    long_run_config: Mapping[str, Any] | None = None
     paper_config: Mapping[str, Any] | None = None
     paper_settings: Mapping[str, Any] | None = None
 
     def preset(self, name: str) -> tuple[dict[str, Any], dict[str, Any]]:
         """The AgentConfig fields and the evaluation settings of preset ``name``:
         ``"default"`` (this spec's ``config`` and ``settings``), ``"long_run"`` (the same
-        with the library's default controllers: a controller field the spec sets to its
-        pre-issue-#11 value, :data:`torchagent.config.PRE_LONG_RUN`, is dropped) or
-        ``"paper"`` (:data:`torchagent.config.PAPER` with the task's paper settings).
+        with the library's default controllers: ``long_run_config`` where the spec has one)
+        or ``"paper"`` (:data:`torchagent.config.PAPER` with the task's paper settings).
 
         Raises:
             ValueError: an unknown preset.
@@ -72,12 +74,8 @@ class ProblemSpec:
         if name == "default":
             return dict(self.config), dict(self.settings)
         if name == "long_run":
-            kept = {
-                k: v
-                for k, v in self.config.items()
-                if k not in PRE_LONG_RUN or v != PRE_LONG_RUN[k]
-            }
-            return {**LONG_RUN, **kept}, dict(self.settings)
+            config = self.config if self.long_run_config is None else self.long_run_config
+            return dict(config), dict(self.settings)
         if name == "paper":
             config = self.config if self.paper_config is None else self.paper_config
             settings = self.settings if self.paper_settings is None else self.paper_settings
