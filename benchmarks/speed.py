@@ -12,13 +12,14 @@ Prints, in one run on this machine:
    ``torchagent.reference``, Gymnasium's own env), with the ratio. Both start from the same
    checkpointed state; the batched side runs in float64 here so that both compute the
    same fitnesses and so do the same work (asserted), and the float32 default is timed too;
-4. rollout compaction: one generation (population 200, 5 scenarios, full and progressive)
-   on CartPole-v1, Acrobot-v1 and MountainCar-v0 from the same state, with the rollout
-   dropping genomes whose episodes have all ended (the default) and without; the
-   fitnesses are asserted identical, the generation's seconds (best of 3) and the ratio
-   printed. The
-   genomes come from a short run (generation 5), so that episode lengths differ as they do
-   in a run.
+4. rollout compaction and fused episodes: one generation (population 200, 5 scenarios,
+   full and progressive) on CartPole-v1, Acrobot-v1 and MountainCar-v0 from the same
+   state, step by step with the rollout dropping genomes whose episodes have all ended
+   (compact) and without (plain), and, where the task has a compiled per-copy step, with
+   every episode in one compiled loop (fused, the default there;
+   ``torchagent.evaluation.fused``); one thread. The fitnesses are asserted identical,
+   the generation's seconds (best of 3) and the ratios printed. The genomes come from a
+   short run (generation 5), so that episode lengths differ as they do in a run.
 
 Usage: python benchmarks/speed.py [--quick]
 """
@@ -158,31 +159,43 @@ def compaction_times(quick: bool) -> None:
     pop = 60 if quick else 200
     warm_up_numba(torch.float32, 1, 1)
     warm_up_numba(torch.float32, 5, 1)
-    print(f"4. rollout compaction: one generation, population {pop}, 5 scenarios")
-    print(f"   {'task':<16} {'evaluation':<12} {'compact s':>9} {'plain s':>8} {'ratio':>6}")
+    print(f"4. compaction and fused episodes: one generation, population {pop}, 5 scenarios")
+    print(
+        f"   {'task':<16} {'evaluation':<12} {'compact s':>9} {'plain s':>8} {'ratio':>6}"
+        f" {'fused s':>8} {'compact/fused':>13}"
+    )
+    variants = {"compact": {"fused": False}, "plain": {"fused": False, "compact": False}}
     for env_id in ("CartPole-v1", "Acrobot-v1", "MountainCar-v0"):
+        fusable = env_id != "MountainCar-v0"
+        ways = {**variants, **({"fused": {}} if fusable else {})}
         for progressive in (False, True):
             config = AgentConfig(population_size=pop, generations=50)
             agent = Agent(make_problem(env_id, progressive=progressive), config, seed=0)
             for _ in range(2 if quick else 5):
                 agent.step()
             start = copy.deepcopy(agent.state)
-            times, fitnesses = [math.inf, math.inf], []
+            times = dict.fromkeys(ways, math.inf)
+            fitnesses = []
             for _ in range(3):  # best of three, alternating
-                for i, compact in enumerate((True, False)):
+                for way, options in ways.items():
                     run = Agent.from_state(
                         copy.deepcopy(start),
-                        make_problem(env_id, progressive=progressive, compact=compact),
+                        make_problem(env_id, progressive=progressive, threads=1, **options),
                     )
                     t0 = time.perf_counter()
                     run.step()
-                    times[i] = min(times[i], time.perf_counter() - t0)
+                    times[way] = min(times[way], time.perf_counter() - t0)
                     fitnesses.append([g.fitness for g in run.state.genomes])
-            assert all(f == fitnesses[0] for f in fitnesses), "compaction changed a fitness"
+            assert all(f == fitnesses[0] for f in fitnesses), "a variant changed a fitness"
             mode = "progressive" if progressive else "full"
+            fused = (
+                f" {times['fused']:>8.3f} {times['compact'] / times['fused']:>12.2f}x"
+                if fusable
+                else f" {'-':>8} {'-':>13}"
+            )
             print(
-                f"   {env_id:<16} {mode:<12} {times[0]:>9.3f} {times[1]:>8.3f} "
-                f"{times[1] / times[0]:>5.2f}x",
+                f"   {env_id:<16} {mode:<12} {times['compact']:>9.3f} {times['plain']:>8.3f} "
+                f"{times['plain'] / times['compact']:>5.2f}x{fused}",
                 flush=True,
             )
 

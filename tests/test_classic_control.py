@@ -24,7 +24,7 @@ from problems.classic_control import (
     make_batched,
 )
 from problems.classic_control._float32 import scalar_f32_square
-from torchagent._jit import max_threads, thread_count
+from torchagent._jit import bind, max_threads, thread_count
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning", "ignore::DeprecationWarning")
 
@@ -505,9 +505,11 @@ def test_compiled_step_equals_the_python_loop_bit_for_bit(
     variants: list[bool] = []
     compiled = _physics.jit
 
-    def recording(fn: Callable[..., None], parallel: bool = False) -> Callable[..., None]:
+    def recording(
+        fn: Callable[..., None], parallel: bool = False, calls: Any = None
+    ) -> Callable[..., None]:
         variants.append(parallel)
-        return compiled(fn, parallel=parallel)
+        return compiled(fn, parallel=parallel, calls=calls)
 
     monkeypatch.setattr(_physics, "jit", recording)
     serial = physics.np_step(state, flag, action)
@@ -515,7 +517,8 @@ def test_compiled_step_equals_the_python_loop_bit_for_bit(
     with thread_count(threads):
         parallel = physics.np_step(state, flag, action)
     assert variants == [False, threads > 1]
-    monkeypatch.setattr(_physics, "jit", lambda fn, parallel=False: fn)  # the loop, as Python
+    # The loop and the task's step, as Python.
+    monkeypatch.setattr(_physics, "jit", lambda fn, parallel=False, calls=None: bind(fn, calls))
     expected = physics.np_step(state, flag, action)
     for got in (serial, parallel):
         for name, ours, theirs in zip(

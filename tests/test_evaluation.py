@@ -460,9 +460,9 @@ def record_variants(monkeypatch: pytest.MonkeyPatch) -> list[tuple[str, bool]]:
         monkeypatch.setitem(kernels._KERNELS, key, net_kernel)
     compiled = _physics.jit
 
-    def env_loop(fn: Any, parallel: bool = False) -> Any:
+    def env_loop(fn: Any, parallel: bool = False, **kw: Any) -> Any:
         calls.append(("env", parallel))
-        return compiled(fn, parallel=parallel)
+        return compiled(fn, parallel=parallel, **kw)
 
     monkeypatch.setattr(_physics, "jit", env_loop)
     return calls
@@ -472,9 +472,9 @@ def record_variants(monkeypatch: pytest.MonkeyPatch) -> list[tuple[str, bool]]:
 def test_two_threads_give_every_return_bit_for_bit(
     env_id: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """Every row's return and step count on one thread and on two, every step on two
-    (PARALLEL_ROWS lowered to 1), with compaction; and the progressive evaluation's
-    fitnesses."""
+    """Every row's return and step count of the step-by-step rollout (the fused loop is
+    tested below) on one thread and on two, every step on two (PARALLEL_ROWS lowered to
+    1), with compaction; and the progressive evaluation's fitnesses."""
     import importlib
 
     from torchagent._jit import max_threads
@@ -488,7 +488,7 @@ def test_two_threads_give_every_return_bit_for_bit(
     played, fitness, variants = {}, {}, {}
     for threads in (1, two):
         calls.clear()
-        problem = make_problem(env_id, scenarios=3, threads=threads)
+        problem = make_problem(env_id, scenarios=3, threads=threads, fused=False)
         seeds = problem.scenario_seeds(np.random.default_rng(1), {})
         played[threads] = problem._play(genomes, seeds)
         variants[threads] = set(calls)
@@ -507,8 +507,8 @@ def test_two_threads_give_every_return_bit_for_bit(
 def test_the_default_threads_switch_to_one_below_parallel_rows(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """The default (every core): a batch above PARALLEL_ROWS rows starts on several
-    threads and goes on serially once compaction leaves fewer rows (CartPole's episodes
+    """The default (every core), step by step: a batch above PARALLEL_ROWS rows starts on
+    several threads and goes on serially once compaction leaves fewer rows (CartPole's episodes
     of random genomes end at many lengths); the returns are those of one thread."""
     env_id = "CartPole-v1"
     from torchagent._jit import max_threads
@@ -518,11 +518,11 @@ def test_the_default_threads_switch_to_one_below_parallel_rows(
     genomes = population(60, probe.n_inputs, probe.n_outputs, seed=5)
     assert PARALLEL_ROWS <= 60 * 3
     calls = record_variants(monkeypatch)
-    serial = make_problem(env_id, scenarios=3, threads=1)
+    serial = make_problem(env_id, scenarios=3, threads=1, fused=False)
     seeds = serial.scenario_seeds(np.random.default_rng(2), {})
     expected = serial._play(genomes, seeds)
     calls.clear()
-    default = make_problem(env_id, scenarios=3)
+    default = make_problem(env_id, scenarios=3, fused=False)
     assert default.threads is None
     got = default._play(genomes, seeds)
     np.testing.assert_array_equal(got.returns, expected.returns)
@@ -543,3 +543,117 @@ def test_bad_threads_are_refused_by_the_rollout() -> None:
     problem = make_problem("CartPole-v1", threads=max_threads() + 1)  # numba's limit: later
     with pytest.raises(ValueError, match="exceeds"):
         problem.evaluate(genomes, np.random.default_rng(0), {})
+
+
+# ---------------------------------------------------------------------- fused episodes
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("envs", [1, 4])
+@pytest.mark.parametrize("env_id", ["Acrobot-v1", "CartPole-v1"])
+def test_fused_episodes_equal_the_step_by_step_rollout(
+    env_id: str, envs: int, dtype: torch.dtype, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The fused loop (one compiled loop per row's whole episode) against the step-by-step
+    rollout (itself tested against Gymnasium and the reference network): every return and
+    step count bit for bit, for grown genomes with hidden and memory nodes, on one thread
+    and on two, with and without a step cap."""
+    import importlib
+
+    from _genomes import evolved_genomes
+
+    from torchagent._jit import max_threads
+
+    fused_module = importlib.import_module("torchagent.evaluation.fused")
+    probe = classic_control.make_batched(env_id, 1)
+    n_in, n_out = probe.observation_space.shape[0], int(probe.action_space.n)
+    genomes, _ = evolved_genomes(np.random.default_rng(7), 24, n_in, n_out)
+    assert any(g.num_hidden for g in genomes)
+    assert any(n.memory for g in genomes for n in g.nodes.values())
+    seeds = [int(s) for s in np.random.default_rng(3).integers(0, 2**31 - 1, 24 * envs)]
+    actions, scaler = ActionMap(probe.action_space), ObservationScaler(probe.observation_space)
+    rollout_module = importlib.import_module("torchagent.evaluation.rollout")
+    monkeypatch.setattr(rollout_module, "PARALLEL_ROWS", 1)  # two threads on these few rows
+    used: list[bool] = []  # the fused loop's variants (parallel or not), call by call
+    compiled = fused_module.jit
+
+    def spy(fn: Any, parallel: bool = False, **kwargs: Any) -> Any:
+        used.append(parallel)
+        return compiled(fn, parallel=parallel, **kwargs)
+
+    monkeypatch.setattr(fused_module, "jit", spy)
+
+    def play(fused: bool, threads: int, max_steps: int | None) -> Rollout:
+        net = PopulationNet(genomes, envs, backend="numba", dtype=dtype)
+        env = classic_control.make_batched(env_id, 24 * envs)
+        return rollout(net, env, seeds, actions, scaler, max_steps, threads=threads, fused=fused)
+
+    two = min(2, max_threads())
+    monkeypatch.setattr(fused_module, "CHUNK", 1)
+    for max_steps in (None, 37):
+        expected = play(False, 1, max_steps)
+        if max_steps is None:
+            assert len(set(expected.steps.tolist())) > 1  # episodes of several lengths
+        for threads in (1, two):
+            used.clear()
+            got = play(True, threads, max_steps)
+            assert used == [threads > 1]
+            np.testing.assert_array_equal(got.returns, expected.returns)
+            np.testing.assert_array_equal(got.steps, expected.steps)
+
+
+def _faulty_row(
+    state: np.ndarray,
+    new_state: np.ndarray,
+    obs: np.ndarray,
+    j: int,
+    action: int,
+    c: np.ndarray,
+    scratch: np.ndarray,
+) -> tuple[float, bool]:
+    """A per-copy step that counts its steps in ``x`` and, by the copy's (constant) third
+    state variable, later gives a NaN observation, a NaN reward, or neither."""
+    x = state[0, j] + 1.0
+    tag = state[2, j]
+    for q in range(4):
+        new_state[q, j] = state[q, j]
+    new_state[0, j] = x
+    for q in range(4):
+        obs[j, q] = new_state[q, j]
+    if tag > 0.02 and x >= 5.0:
+        obs[j, 1] = np.nan
+    reward = 1.0 + action
+    if tag < -0.02 and x >= 4.0:
+        reward = math.nan
+    return reward, x >= 9.0
+
+
+def test_fused_episodes_fail_rows_as_the_step_by_step_rollout(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """A task step that gives non-finite observations and rewards: the fused loop fails
+    the same rows at the same steps as the step-by-step rollout, with the same warnings."""
+    from problems.classic_control.cartpole import CartPole
+
+    class Faulty(CartPole):
+        row_step = staticmethod(_faulty_row)
+
+    genomes = population(30, 4, 2, seed=2)
+    seeds = list(range(30))
+    played, logged = {}, {}
+    for fused in (False, True):
+        env = classic_control.make_batched("CartPole-v1", 30)
+        env._physics = Faulty()
+        net = PopulationNet(genomes, 1, backend="numba")
+        caplog.clear()
+        with caplog.at_level("WARNING", logger="torchagent.evaluation"):
+            played[fused] = rollout(
+                net, env, seeds, ActionMap(env.action_space),
+                ObservationScaler(env.observation_space), name="Faulty", fused=fused,
+            )  # fmt: skip
+        logged[fused] = sorted(r.getMessage() for r in caplog.records)
+    np.testing.assert_array_equal(played[True].returns, played[False].returns)
+    np.testing.assert_array_equal(played[True].steps, played[False].steps)
+    assert logged[True] == logged[False]
+    failed = np.isinf(played[True].returns)
+    assert 0 < failed.sum() < 30 and len(logged[True]) == failed.sum()
+    assert any("observation" in m for m in logged[True])
+    assert any("reward" in m for m in logged[True])

@@ -17,27 +17,34 @@ from torchagent import _jit
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# A small CartPole evaluation on one thread (the serial population kernel, the compiled
-# CartPole step and the rollout's bookkeeping), then each kernel's cache statistics.
+# A small CartPole evaluation on one thread, step by step (the serial population kernel,
+# the compiled CartPole step and the rollout's bookkeeping) and fused (the episode loop),
+# then each kernel's cache statistics.
 EVALUATE = """
 import importlib, json
 import numpy as np
-from problems.classic_control import cartpole
+from problems.classic_control import _physics, cartpole
 from problems.control import make_problem
 from torchagent._jit import jit, numba_module
+from torchagent.evaluation import fused
 from torchagent.initialization import initial_population
 from torchagent.innovation import InnovationRegistry
 from torchagent.nn import _numba_kernels as kernels
 
-problem = make_problem("CartPole-v1", progressive=False, scenarios=2, threads=1)
 rng = np.random.default_rng(0)
 genomes = initial_population(6, 4, 2, InnovationRegistry(4, 2), rng)
-seeds = problem.scenario_seeds(rng, {})
-returns = problem._play(genomes, seeds).returns
+returns = []
+for whole in (False, True):
+    problem = make_problem("CartPole-v1", progressive=False, scenarios=2, threads=1, fused=whole)
+    seeds = problem.scenario_seeds(np.random.default_rng(1), {})
+    returns.append(problem._play(genomes, seeds).returns.tolist())
+assert returns[0] == returns[1]
+row = {"_row": cartpole._cartpole_row}
 used = {
     "net": kernels.kernel(lanes=True, parallel=False),
-    "env": jit(cartpole._cartpole_loop),
+    "env": jit(_physics._rows, calls=row),
     "account": jit(importlib.import_module("torchagent.evaluation.rollout")._account),
+    "episodes": jit(fused._episodes, calls={**row, "_forward": kernels.forward_row}),
 }
 stats = {
     name: [sum(k.stats.cache_hits.values()), sum(k.stats.cache_misses.values())]
@@ -47,7 +54,7 @@ config = vars(numba_module().config)
 from numba.np.ufunc import parallel
 launched = parallel._is_initialized  # a serial run never starts numba's thread pool
 print(json.dumps(
-    {"returns": returns.tolist(), "stats": stats, "dir": config["CACHE_DIR"], "pool": launched}
+    {"returns": returns[0], "stats": stats, "dir": config["CACHE_DIR"], "pool": launched}
 ))
 """
 
@@ -71,15 +78,17 @@ def test_a_second_process_loads_the_kernels_the_first_compiled(tmp_path: Path) -
     in_tree = set(ROOT.rglob("*.nbi"))
     cold = run("import numba\n" + EVALUATE, {"XDG_CACHE_HOME": str(tmp_path)})
     assert cold["dir"] == str(cache)
-    assert cold["stats"] == {name: [0, 1] for name in ("net", "env", "account")}
+    kernels = ("net", "env", "account", "episodes")
+    assert cold["stats"] == {name: [0, 1] for name in kernels}
     assert cold["pool"] is False
     written = sorted(p.name for p in cache.rglob("*.nbi"))
     assert any(n.startswith("_numba_kernels._step_lanes-") for n in written), written
-    assert any(n.startswith("cartpole._cartpole_loop-") for n in written), written
+    assert any(n.startswith("_physics._rows_row_") for n in written), written
+    assert any(n.startswith("fused._episodes_forward_row_") for n in written), written
     assert any(n.startswith("rollout._account-") for n in written), written
     assert set(ROOT.rglob("*.nbi")) == in_tree
     warm = run(EVALUATE, {"XDG_CACHE_HOME": str(tmp_path)})
-    assert warm["stats"] == {name: [1, 0] for name in ("net", "env", "account")}
+    assert warm["stats"] == {name: [1, 0] for name in kernels}
     assert warm["returns"] == cold["returns"]
 
 
@@ -98,14 +107,16 @@ def test_serial_and_parallel_variants_are_cached_apart(tmp_path: Path) -> None:
     code = """
 import json
 import numpy as np
-from problems.classic_control.cartpole import CartPole, _cartpole_loop
+from problems.classic_control._physics import _rows
+from problems.classic_control.cartpole import CartPole, _cartpole_row
 from torchagent._jit import jit
 state = np.zeros((4, 3)); action = np.zeros(3, dtype=np.int64)
 out = []
 for parallel in (False, True):
-    f = jit(_cartpole_loop, parallel=parallel)
+    f = jit(_rows, parallel=parallel, calls={"_row": _cartpole_row})
     obs = np.empty((3, 4), np.float32)
-    f(state, action, CartPole()._kernel_constants, np.empty((4, 3)), obs, np.empty(3, bool))
+    c = CartPole().row_constants
+    f(state, action, c, np.empty((3, 1)), np.empty((4, 3)), obs, np.empty(3), np.empty(3, bool))
     out.append([sum(f.stats.cache_hits.values()), sum(f.stats.cache_misses.values())])
 print(json.dumps({"stats": out}))
 """
@@ -113,10 +124,36 @@ print(json.dumps({"stats": out}))
     assert run(code, env)["stats"] == [[0, 1], [0, 1]]
     assert run(code, env)["stats"] == [[1, 0], [1, 0]]
     names = sorted(p.name for p in tmp_path.rglob("*.nbi"))
-    assert [n.split("-")[0] for n in names] == [
-        "cartpole._cartpole_loop",
-        "cartpole._cartpole_loop_parallel",
-    ]
+    loops = [n.split("-")[0] for n in names if n.startswith("_physics.")]
+    assert len(loops) == 2 and loops[0].startswith("_physics._rows_row_")
+    assert loops[1] == loops[0] + "_parallel"
+
+
+def test_an_edited_callee_is_compiled_again_not_loaded_stale(tmp_path: Path) -> None:
+    """numba checks a cached function against its own source file only; a function
+    compiled with ``calls`` is named for its callees' source, so a later process whose
+    callee was edited compiles anew instead of loading the old callee's code."""
+    (tmp_path / "callee_mod.py").write_text("def h(x):\n    return x + 1.0\n")
+    (tmp_path / "caller_mod.py").write_text("def f(x):\n    return _h(x)  # noqa\n")
+    code = (
+        "import json, sys\nsys.path.insert(0, sys.argv[1])\n"
+        "from callee_mod import h\nfrom caller_mod import f\nfrom torchagent._jit import jit\n"
+        "g = jit(f, calls={'_h': h})\nprint(json.dumps({'y': g(1.0)}))"
+    )
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+
+    def call() -> object:
+        full = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+        full.update(env)
+        argv = [sys.executable, "-c", code, str(tmp_path)]
+        out = subprocess.run(argv, cwd=ROOT, env=full, capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr
+        return json.loads(out.stdout.strip().splitlines()[-1])["y"]
+
+    assert call() == 2.0
+    assert call() == 2.0  # loaded from the cache
+    (tmp_path / "callee_mod.py").write_text("def h(x):\n    return x + 2.0\n")
+    assert call() == 3.0
 
 
 @pytest.mark.parametrize(

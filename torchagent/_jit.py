@@ -23,6 +23,14 @@ other's code from it: the parallel variant is compiled from a renamed copy of th
 and in Python; reached through this module (:func:`__getattr__`) so that the modules that
 write such loops do not import numba themselves.
 
+A compiled function calls another by a global name that :func:`jit`'s ``calls`` binds to
+the other's compiled code (the callees stay plain Python functions, callable and testable
+as such): one per-copy step of a task can then serve both the env's own loop and the
+fused episode loop of a rollout. numba checks a cached entry against the caller's source
+only, not its callees'; so a caller compiled with ``calls`` is a copy named for the names
+it binds and a digest of the callees' source (:func:`_bound`), and an edited callee gives
+a new cache entry instead of a stale one.
+
 Threads: :class:`thread_count` sets how many threads the parallel variants of a block get,
 and records it where :func:`block_threads` reads it without asking numba (asking launches
 numba's thread pool, which a serial process must never do: it is not safe to fork after,
@@ -32,6 +40,8 @@ and it costs microseconds a step).
 from __future__ import annotations
 
 import functools
+import hashlib
+import inspect
 import os
 import threading
 import types
@@ -87,20 +97,61 @@ def _renamed(fn: Callable[..., Any], suffix: str) -> Callable[..., Any]:
     return copy
 
 
-def jit(fn: Callable[..., Any], *, parallel: bool = False) -> Callable[..., Any]:
-    """``fn`` compiled by ``numba.njit`` (once per function and variant; the machine code
-    cached on disk): serial, or with ``parallel`` its ``prange`` loops split over numba's
-    threads (``numba.set_num_threads``)."""
-    return _compiled(fn, parallel)
+def jit(
+    fn: Callable[..., Any],
+    *,
+    parallel: bool = False,
+    calls: dict[str, Callable[..., Any]] | None = None,
+) -> Callable[..., Any]:
+    """``fn`` compiled by ``numba.njit`` (once per function, variant and binding; the
+    machine code cached on disk): serial, or with ``parallel`` its ``prange`` loops split
+    over numba's threads (``numba.set_num_threads``). ``calls`` maps global names that
+    ``fn`` calls to plain functions, each compiled serially (without ``calls`` of its own)
+    and bound to that name in ``fn``'s compiled copy."""
+    return _compiled(fn, parallel, tuple(sorted((calls or {}).items())))
 
 
 @functools.cache
-def _compiled(fn: Callable[..., Any], parallel: bool) -> Callable[..., Any]:
+def _compiled(
+    fn: Callable[..., Any], parallel: bool, calls: tuple[tuple[str, Callable[..., Any]], ...] = ()
+) -> Callable[..., Any]:
     numba = numba_module()
     options: dict[str, Any] = {"fastmath": False, "cache": True, "nogil": True}
+    if calls:
+        fn = _bound(fn, calls)
     if parallel:
         return numba.njit(parallel=True, **options)(_renamed(fn, "parallel"))
     return numba.njit(**options)(fn)
+
+
+def _bound(
+    fn: Callable[..., Any], calls: tuple[tuple[str, Callable[..., Any]], ...]
+) -> Callable[..., Any]:
+    """``fn`` with each name of ``calls`` bound to that function's compiled code
+    (:func:`bind`)."""
+    return bind(fn, {name: callee for name, callee in calls}, compiled=True)
+
+
+def bind(
+    fn: Callable[..., Any], calls: dict[str, Callable[..., Any]], *, compiled: bool = False
+) -> Callable[..., Any]:
+    """A copy of ``fn`` whose globals bind each name of ``calls`` to that function (its
+    compiled code with ``compiled``; as Python otherwise, to run a compiled loop as plain
+    Python in a test), named ``fn``'s name, the bound names and a digest of the bound
+    functions' source (numba's cache then tells bindings, and edits of a callee, apart)."""
+    assert isinstance(fn, types.FunctionType)
+    scope = dict(fn.__globals__)
+    digest = hashlib.sha256()
+    for name, callee in sorted(calls.items()):
+        scope[name] = _compiled(callee, False) if compiled else callee
+        digest.update(f"{name}={callee.__module__}.{callee.__qualname__}\n".encode())
+        digest.update(inspect.getsource(callee).encode())
+    copy = types.FunctionType(fn.__code__, scope, fn.__name__, fn.__defaults__, fn.__closure__)
+    names = "_".join(name.strip("_") for name in sorted(calls))
+    copy.__qualname__ = f"{fn.__qualname__}_{names}_{digest.hexdigest()[:12]}"
+    copy.__module__ = fn.__module__
+    copy.__doc__ = fn.__doc__
+    return copy
 
 
 def max_threads() -> int:

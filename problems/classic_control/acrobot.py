@@ -14,8 +14,7 @@ import torch
 from gymnasium.envs.classic_control.acrobot import AcrobotEnv
 
 from problems._batch import F32, F64, Bools
-from problems.classic_control._physics import Physics, run_loop
-from torchagent import _jit
+from problems.classic_control._physics import Physics, run_rows
 
 
 def _torch_wrap(x: torch.Tensor, m: float, big_m: float) -> torch.Tensor:
@@ -28,89 +27,90 @@ def _torch_wrap(x: torch.Tensor, m: float, big_m: float) -> torch.Tensor:
     return torch.where(outside, torch.remainder(x - m, diff) + m, x)
 
 
-def _acrobot_loop(
+def _acrobot_row(
     state: F64,
-    action: npt.NDArray[np.int64],
-    torques: F64,
-    c: F64,
-    two: float,
     new_state: F64,
     obs: F32,
-    terminated: Bools,
-) -> None:
-    """Acrobot's step for each copy: Gymnasium's ``book`` ``_dsdt`` and ``rk4`` over one
-    ``dt``, then ``wrap`` and ``bound``, operation for operation in its order with the
-    constants of :attr:`Acrobot._kernel_constants` and libm ``cos``/``sin``/``pow``, so
-    the same bits. Gymnasium squares numpy float64 scalars with ``x ** 2``, which is libm
-    ``pow``, not ``x * x`` (they differ in about 1 case in 1000, which the chaos makes
-    visible); ``two`` is that 2.0 passed at run time, since a literal exponent would let
-    LLVM rewrite ``pow(x, 2.0)`` as ``x * x``."""
+    j: int,
+    action: int,
+    c: F64,
+    scratch: F64,
+) -> tuple[float, bool]:
+    """Acrobot's step of copy ``j`` (:attr:`Physics.row_step`): Gymnasium's ``book``
+    ``_dsdt`` and ``rk4`` over one ``dt``, then ``wrap`` and ``bound``, operation for
+    operation in its order with the constants of :attr:`Acrobot.row_constants` and libm
+    ``cos``/``sin``/``pow``, so the same bits. Gymnasium squares numpy float64 scalars with
+    ``x ** 2``, which is libm ``pow``, not ``x * x`` (they differ in about 1 case in 1000,
+    which the chaos makes visible); ``two`` is that 2.0 read from the constants at run
+    time, since a literal exponent would let LLVM rewrite ``pow(x, 2.0)`` as ``x * x``.
+    ``scratch`` holds the four RK4 slopes (16 values) and the stage state (4)."""
     k_a, k_b, k_c, k_d, k_e, k_f, k_1, k_2, k_3, k_4, k_den = (
         c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10],
     )  # fmt: skip
     m2, i1, i2, half_pi, dt, dt2, dt6, mv1, mv2, pi = (
         c[11], c[12], c[13], c[14], c[15], c[16], c[17], c[18], c[19], c[20],
     )  # fmt: skip
+    two = c[24]
     diff = pi - (-pi)
-    n = state.shape[1]
-    # Scratch rows of its own for each copy: the copies may run on several threads.
-    ks_all = np.empty((n, 4, 4))
-    y_all = np.empty((n, 4))
-    for j in _jit.prange(n):
-        ks = ks_all[j]
-        y = y_all[j]
-        a = torques[action[j]]
-        for stage in range(4):
-            h = 0.0 if stage == 0 else (dt if stage == 3 else dt2)
-            for q in range(4):
-                y[q] = state[q, j] if stage == 0 else state[q, j] + h * ks[stage - 1, q]
-            theta1, theta2, dtheta1, dtheta2 = y[0], y[1], y[2], y[3]
-            cos2 = math.cos(theta2)
-            sin2 = math.sin(theta2)
-            d1 = k_a + m2 * (k_b + k_c * cos2) + i1 + i2
-            d2 = m2 * (k_d + k_e * cos2) + i2
-            phi2 = k_f * math.cos(theta1 + theta2 - half_pi)
-            phi1 = (
-                k_1 * math.pow(dtheta2, two) * sin2
-                - k_2 * dtheta2 * dtheta1 * sin2
-                + k_3 * math.cos(theta1 - half_pi)
-                + phi2
-            )
-            ddtheta2 = (a + d2 / d1 * phi1 - k_4 * math.pow(dtheta1, two) * sin2 - phi2) / (
-                k_den - math.pow(d2, two) / d1
-            )
-            ddtheta1 = -(d2 * ddtheta2 + phi1) / d1
-            ks[stage, 0] = dtheta1
-            ks[stage, 1] = dtheta2
-            ks[stage, 2] = ddtheta1
-            ks[stage, 3] = ddtheta2
+    a = c[21 + action]  # the torque
+    for stage in range(4):
+        h = 0.0 if stage == 0 else (dt if stage == 3 else dt2)
         for q in range(4):
-            y[q] = state[q, j] + dt6 * (ks[0, q] + 2 * ks[1, q] + 2 * ks[2, q] + ks[3, q])
-        for q in range(2):  # wrap, as Gymnasium's loops (never ending on an infinity)
-            x = y[q]
-            if math.isfinite(x):
-                while x > pi:
-                    x = x - diff
-                while x < -pi:
-                    x = x + diff
-            y[q] = x
-        for q, bound in ((2, mv1), (3, mv2)):  # np.clip, NaN passing through
-            x = y[q]
-            if x < -bound:
-                x = -bound
-            elif x > bound:
-                x = bound
-            y[q] = x
-        theta1, theta2 = y[0], y[1]
-        for q in range(4):
-            new_state[q, j] = y[q]
-        terminated[j] = -math.cos(theta1) - math.cos(theta2 + theta1) > 1.0
-        obs[j, 0] = math.cos(theta1)
-        obs[j, 1] = math.sin(theta1)
-        obs[j, 2] = math.cos(theta2)
-        obs[j, 3] = math.sin(theta2)
-        obs[j, 4] = y[2]
-        obs[j, 5] = y[3]
+            x0 = state[q, j]
+            scratch[16 + q] = x0 if stage == 0 else x0 + h * scratch[4 * (stage - 1) + q]
+        theta1, theta2 = scratch[16], scratch[17]
+        dtheta1, dtheta2 = scratch[18], scratch[19]
+        cos2 = math.cos(theta2)
+        sin2 = math.sin(theta2)
+        d1 = k_a + m2 * (k_b + k_c * cos2) + i1 + i2
+        d2 = m2 * (k_d + k_e * cos2) + i2
+        phi2 = k_f * math.cos(theta1 + theta2 - half_pi)
+        phi1 = (
+            k_1 * math.pow(dtheta2, two) * sin2
+            - k_2 * dtheta2 * dtheta1 * sin2
+            + k_3 * math.cos(theta1 - half_pi)
+            + phi2
+        )
+        ddtheta2 = (a + d2 / d1 * phi1 - k_4 * math.pow(dtheta1, two) * sin2 - phi2) / (
+            k_den - math.pow(d2, two) / d1
+        )
+        ddtheta1 = -(d2 * ddtheta2 + phi1) / d1
+        k = 4 * stage
+        scratch[k] = dtheta1
+        scratch[k + 1] = dtheta2
+        scratch[k + 2] = ddtheta1
+        scratch[k + 3] = ddtheta2
+    for q in range(4):
+        scratch[16 + q] = state[q, j] + dt6 * (
+            scratch[q] + 2 * scratch[4 + q] + 2 * scratch[8 + q] + scratch[12 + q]
+        )
+    for q in range(2):  # wrap, as Gymnasium's loops (never ending on an infinity)
+        x = scratch[16 + q]
+        if math.isfinite(x):
+            while x > pi:
+                x = x - diff
+            while x < -pi:
+                x = x + diff
+        scratch[16 + q] = x
+    for q in range(2, 4):  # np.clip, NaN passing through
+        bound = mv1 if q == 2 else mv2
+        x = scratch[16 + q]
+        if x < -bound:
+            x = -bound
+        elif x > bound:
+            x = bound
+        scratch[16 + q] = x
+    theta1, theta2 = scratch[16], scratch[17]
+    for q in range(4):
+        new_state[q, j] = scratch[16 + q]
+    terminated = -math.cos(theta1) - math.cos(theta2 + theta1) > 1.0
+    obs[j, 0] = math.cos(theta1)
+    obs[j, 1] = math.sin(theta1)
+    obs[j, 2] = math.cos(theta2)
+    obs[j, 3] = math.sin(theta2)
+    obs[j, 4] = scratch[18]
+    obs[j, 5] = scratch[19]
+    return (0.0 if terminated else -1.0), terminated
 
 
 class Acrobot(Physics):
@@ -157,7 +157,7 @@ class Acrobot(Physics):
 
     ## Notes on bit-exactness
 
-    The numpy backend steps every copy in one loop (:func:`_acrobot_loop`), compiled by
+    The numpy backend steps every copy by one per-copy step (:func:`_acrobot_row`), compiled by
     numba on first use (the copies split over threads in a block of several, each copy's
     arithmetic unchanged), in float64 as Gymnasium: its ``_dsdt``, ``rk4``, ``wrap`` and
     ``bound`` operation for operation, with libm ``pow`` where Gymnasium squares numpy
@@ -179,6 +179,7 @@ class Acrobot(Physics):
 
     env_id = "Acrobot-v1"
     state_dim = 4
+    obs_dim = 6
     dt = 0.2
     m1 = AcrobotEnv.LINK_MASS_1
     m2 = AcrobotEnv.LINK_MASS_2
@@ -210,15 +211,17 @@ class Acrobot(Physics):
     def np_step(
         self, state: F64, flag: Bools, action: npt.NDArray[Any]
     ) -> tuple[F64, Bools, F32, F64, Bools]:
-        args = (self.torques, self._kernel_constants, 2.0)
-        new_state, obs, terminated = run_loop(_acrobot_loop, state, action, 6, *args)
-        return new_state, flag, obs, np.where(terminated, 0.0, -1.0), terminated
+        new_state, obs, reward, terminated = run_rows(self, state, action)
+        return new_state, flag, obs, reward, terminated
+
+    row_step = staticmethod(_acrobot_row)
+    row_scratch = 20
 
     @functools.cached_property
-    def _kernel_constants(self) -> F64:
-        """The Python-float constants of :func:`_acrobot_loop`, each computed by the
+    def row_constants(self) -> F64:
+        """The Python-float constants of :func:`_acrobot_row`, each computed by the
         expression of Gymnasium's ``_dsdt`` and ``rk4`` it stands for (Python floats, left
-        to right), so to the same bits."""
+        to right), so to the same bits; then the three torques and the exponent 2.0."""
         m1, m2, l1, lc1, lc2, i1, i2, g = self._constants()
         dt = self.dt - 0
         return np.array(
@@ -244,6 +247,8 @@ class Acrobot(Physics):
                 self.max_vel_1,
                 self.max_vel_2,
                 math.pi,
+                *self.torques,
+                2.0,
             ]
         )
 

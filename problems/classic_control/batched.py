@@ -202,6 +202,35 @@ class NumpyClassicControl(_BatchedBase):
         self._obs = self._obs[idx]
 
     @property
+    def has_row_kernel(self) -> bool:
+        """Whether :meth:`row_kernel` has a step to give (Acrobot-v1 and CartPole-v1)."""
+        return self._physics.row_step is not None
+
+    def row_kernel(self) -> tuple[Any, F64, int, F64, int] | None:
+        """The task's compiled per-copy step and what it steps, for a rollout that plays
+        whole episodes in its own compiled loop (:mod:`torchagent.evaluation.fused`);
+        None where the task has no such step (its numpy step is numpy code).
+
+        Returns ``(row_step, constants, scratch, state, limit)``: the step
+        (:attr:`~problems.classic_control._physics.Physics.row_step`), its constants and
+        scratch width, this env's own ``(state_dim, num_envs)`` state array, which the
+        caller steps in place (with the observations the last reset returned), and the
+        time limit. After that the env's step counters and observations are stale: it
+        refuses to step until it is reset again.
+        """
+        physics = self._physics
+        if physics.row_step is None:
+            return None
+        self._ever_reset[:] = False  # stepped outside: reset before stepping again
+        return (
+            physics.row_step,
+            physics.row_constants,
+            physics.row_scratch,
+            self._state,
+            self.max_episode_steps,
+        )
+
+    @property
     def state(self) -> F64:
         """A copy of each copy's internal state, ``(num_envs, state_dim)`` float64, with the
         values Gymnasium keeps in ``env.unwrapped.state`` (the observation is computed from

@@ -13,46 +13,46 @@ import torch
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 
 from problems._batch import F32, F64, Bools
-from problems.classic_control._physics import Physics, run_loop
-from torchagent import _jit
+from problems.classic_control._physics import Physics, run_rows
 
 
-def _cartpole_loop(
+def _cartpole_row(
     state: F64,
-    action: npt.NDArray[np.int64],
-    c: F64,
     new_state: F64,
     obs: F32,
-    terminated: Bools,
-) -> None:
-    """CartPole's step for each copy: Gymnasium's Euler step operation for operation, in
-    its order (``np.square`` is ``x * x``), so the same bits."""
+    j: int,
+    action: int,
+    c: F64,
+    scratch: F64,
+) -> tuple[float, bool]:
+    """CartPole's step of copy ``j`` (:attr:`Physics.row_step`): Gymnasium's Euler step
+    operation for operation, in its order (``np.square`` is ``x * x``), so the same bits.
+    The reward, 1, is that of a copy that had not terminated before; no scratch."""
     force_mag, pml, total, gravity, length, four_thirds, masspole, tau, x_thr, th_thr = (
         c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9],
     )  # fmt: skip
-    for j in _jit.prange(state.shape[1]):
-        x, x_dot, theta, theta_dot = state[0, j], state[1, j], state[2, j], state[3, j]
-        force = force_mag if action[j] == 1 else -force_mag
-        costheta = math.cos(theta)
-        sintheta = math.sin(theta)
-        temp = (force + pml * (theta_dot * theta_dot) * sintheta) / total
-        thetaacc = (gravity * sintheta - costheta * temp) / (
-            length * (four_thirds - masspole * (costheta * costheta) / total)
-        )
-        xacc = temp - pml * thetaacc * costheta / total
-        x = x + tau * x_dot
-        x_dot = x_dot + tau * xacc
-        theta = theta + tau * theta_dot
-        theta_dot = theta_dot + tau * thetaacc
-        new_state[0, j] = x
-        new_state[1, j] = x_dot
-        new_state[2, j] = theta
-        new_state[3, j] = theta_dot
-        terminated[j] = x < -x_thr or x > x_thr or theta < -th_thr or theta > th_thr
-        obs[j, 0] = x
-        obs[j, 1] = x_dot
-        obs[j, 2] = theta
-        obs[j, 3] = theta_dot
+    x, x_dot, theta, theta_dot = state[0, j], state[1, j], state[2, j], state[3, j]
+    force = force_mag if action == 1 else -force_mag
+    costheta = math.cos(theta)
+    sintheta = math.sin(theta)
+    temp = (force + pml * (theta_dot * theta_dot) * sintheta) / total
+    thetaacc = (gravity * sintheta - costheta * temp) / (
+        length * (four_thirds - masspole * (costheta * costheta) / total)
+    )
+    xacc = temp - pml * thetaacc * costheta / total
+    x = x + tau * x_dot
+    x_dot = x_dot + tau * xacc
+    theta = theta + tau * theta_dot
+    theta_dot = theta_dot + tau * thetaacc
+    new_state[0, j] = x
+    new_state[1, j] = x_dot
+    new_state[2, j] = theta
+    new_state[3, j] = theta_dot
+    obs[j, 0] = x
+    obs[j, 1] = x_dot
+    obs[j, 2] = theta
+    obs[j, 3] = theta_dot
+    return 1.0, bool(x < -x_thr or x > x_thr or theta < -th_thr or theta > th_thr)
 
 
 class CartPole(Physics):
@@ -98,7 +98,7 @@ class CartPole(Physics):
 
     ## Notes on bit-exactness
 
-    The numpy backend steps every copy in one loop (:func:`_cartpole_loop`), compiled by
+    The numpy backend steps every copy by one per-copy step (:func:`_cartpole_row`), compiled by
     numba on first use (the copies split over threads in a block of several): Gymnasium's
     float64 operations in its order, so the same bits. The torch backend writes the same
     equations in one dtype, with the force ``(2 action - 1) * 10``.
@@ -112,6 +112,7 @@ class CartPole(Physics):
 
     env_id = "CartPole-v1"
     state_dim = 4
+    obs_dim = 4
     gravity = 9.8
     masscart = 1.0
     masspole = 0.1
@@ -132,15 +133,15 @@ class CartPole(Physics):
     def np_step(
         self, state: F64, flag: Bools, action: npt.NDArray[Any]
     ) -> tuple[F64, Bools, F32, F64, Bools]:
-        new_state, obs, terminated = run_loop(
-            _cartpole_loop, state, action, 4, self._kernel_constants
-        )
-        reward = np.where(terminated & flag, 0.0, 1.0)
+        new_state, obs, reward, terminated = run_rows(self, state, action)
+        reward = np.where(terminated & flag, 0.0, reward)
         return new_state, flag | terminated, obs, reward, terminated
 
+    row_step = staticmethod(_cartpole_row)
+
     @functools.cached_property
-    def _kernel_constants(self) -> F64:
-        """The constants of :func:`_cartpole_loop`."""
+    def row_constants(self) -> F64:
+        """The constants of :func:`_cartpole_row`."""
         return np.array(
             [
                 self.force_mag,

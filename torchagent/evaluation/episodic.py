@@ -111,6 +111,10 @@ class EpisodicProblem:
             ones, such as the Box2D tasks); off by default.
         compact: let :func:`rollout` stop computing genomes whose episodes have all
             ended (the same fitnesses, less work; off only to measure the difference).
+        fused: let :func:`rollout` play whole episodes in one compiled loop where the
+            env has a compiled per-copy step (Acrobot-v1, CartPole-v1;
+            :mod:`torchagent.evaluation.fused`): the same fitnesses, several times faster;
+            off only to measure the difference or to test the step-by-step rollout.
         schedule: ``"fixed"`` (one set of N_s scenarios for the whole run, the paper's) or
             ``"fresh"`` (N_s new scenarios every generation).
         validation_starts: validation starts per validated genome; 0 switches validation off.
@@ -148,6 +152,7 @@ class EpisodicProblem:
         env_kwargs: Mapping[str, Any] | None = None,
         progress: bool = False,
         compact: bool = True,
+        fused: bool = True,
         scale_observations: bool = True,
         schedule: str = "fixed",
         validation_starts: int = 0,
@@ -201,6 +206,7 @@ class EpisodicProblem:
         self.progress_reference = progress_reference
         self.scale_observations = scale_observations
         self.compact = compact
+        self.fused = fused
         self.backend = backend
         self.dtype = dtype
         if threads is not None and (
@@ -318,6 +324,7 @@ class EpisodicProblem:
                 self.name,
                 self.compact,
                 threads,
+                self.fused,
             )
         finally:
             close = getattr(env, "close", None)
@@ -336,7 +343,7 @@ class EpisodicProblem:
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
+        self.__dict__.update({"fused": True, **state})  # pickled before ``fused`` existed
         self.executor = InProcess()
 
     def episode_returns(self, genome: Genome, seeds: Sequence[int]) -> np.ndarray:

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from torchagent._jit import jit, max_threads, thread_count
+from torchagent.evaluation.fused import can_fuse, fused_rollout
 from torchagent.evaluation.spaces import ActionMap, ObservationScaler
 from torchagent.nn.population import PopulationNet
 from torchagent.problem import BatchedEnv
@@ -57,6 +58,7 @@ def rollout(
     name: str = "env",
     compact: bool = True,
     threads: int = 1,
+    fused: bool = True,
 ) -> Rollout:
     """Play one episode on every row: row ``b`` is genome ``b // E`` of ``net`` on copy
     ``b`` of ``env``, reset with ``seeds[b]``.
@@ -84,6 +86,13 @@ def rollout(
     number of threads, so are the returns; 1 runs everything serially and never starts
     numba's thread pool.
 
+    Fused (``fused``, the default): a numba net on an env with a compiled per-copy step
+    (Acrobot-v1 and CartPole-v1) plays every row's whole episode in one compiled loop
+    (:mod:`torchagent.evaluation.fused`): the same operations on the same values, so the
+    same returns, steps and failures, without a call from Python per step (rows are
+    split over ``threads`` threads from :data:`PARALLEL_ROWS` rows on). Afterwards the env
+    must be reset before it is stepped again.
+
     Raises:
         ValueError: the sizes of ``net``, ``env`` and ``seeds`` disagree, or ``threads``
             is not between 1 and numba's maximum.
@@ -99,6 +108,14 @@ def rollout(
         raise ValueError(
             f"threads={threads} exceeds numba's maximum of {max_threads()} (NUMBA_NUM_THREADS)"
         )
+    if fused and can_fuse(net, env, actions):
+        returns, steps, failures = fused_rollout(
+            net, env, seeds, actions, observations, max_steps, threads, PARALLEL_ROWS
+        )
+        for row, t, what in failures:
+            _warn(name, seeds[row], what, t)
+            returns[row] = -np.inf
+        return Rollout(returns, steps)
     n_gen, e = net.n_genomes, net.envs_per_genome
     can_keep = compact and callable(getattr(env, "keep", None))
     # The env's own dtype: ``observations`` maps them to float64 (exactly), as the net takes.
@@ -229,13 +246,17 @@ def _fail(
     what: str,
 ) -> None:
     for b in np.flatnonzero(bad):
-        logger.warning(
-            "%s (seed %d) gave a non-finite %s at step %d; that genome gets the worst fitness",
-            name,
-            seeds[int(b)],
-            what,
-            t,
-        )
+        _warn(name, seeds[int(b)], what, t)
     failed |= bad
     alive &= ~bad
     returns[bad] = 0.0
+
+
+def _warn(name: str, seed: int, what: str, t: int) -> None:
+    logger.warning(
+        "%s (seed %d) gave a non-finite %s at step %d; that genome gets the worst fitness",
+        name,
+        seed,
+        what,
+        t,
+    )

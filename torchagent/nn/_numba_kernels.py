@@ -42,6 +42,10 @@ LANES = 8
 for this width."""
 
 
+_forward: Callable[..., None]
+"""Bound to :func:`forward_row` when ``_step_single`` is compiled (``jit(calls=)``)."""
+
+
 def _step_single(
     obs: np.ndarray,
     out: np.ndarray,
@@ -92,33 +96,65 @@ def _step_single(
     n_out = out.shape[1]
     for q in numba.prange(active.shape[0]):
         g = active[q]
+        row = vals[g]
         for i in range(n_in):
-            vals[g, i] = obs[q, i]
-        vals[g, n_in] = one
-        first = fresh[g] != 0
-        for j in range(node_ptr[g], node_ptr[g + 1]):
-            u = zero
-            for k in range(edge_ptr[j], edge_ptr[j + 1]):
-                u += weight[k] * vals[g, edge_src[k]]
-            v = u
-            m = node_mem[j]
-            if m != 0:
-                # Eq. 2 with dt = 1; at an episode's first step the missing history is U(t).
-                u1 = u if first else hist1[j]
-                u2 = u if first else hist2[j]
-                hist2[j] = u1
-                hist1[j] = u
-                v = u - u1 if m == 1 else u - two * u1 + u2
-            a = node_act[j]
-            if a == 1:
-                v = min(max(v, zero), one)
-            elif a == 0:
-                v = one / (one + math.exp(-mod_scale * v))
-            else:
-                v = one / (one + math.exp(-v))
-            vals[g, node_slot[j]] = v
+            row[i] = obs[q, i]
+        row[n_in] = one
+        _forward(  # noqa: F821 (bound when compiled)
+            row, hist1, hist2, 0, fresh[g] != 0, node_ptr[g], node_ptr[g + 1],
+            node_slot, node_act, node_mem, edge_ptr, edge_src, weight, zero, one, two, mod_scale,
+        )  # fmt: skip
         for k in range(n_out):
-            out[q, k] = vals[g, n_in + 1 + k]
+            out[q, k] = row[n_in + 1 + k]
+
+
+def forward_row(
+    vals: np.ndarray,
+    hist1: np.ndarray,
+    hist2: np.ndarray,
+    h0: int,
+    first: bool,
+    j0: int,
+    j1: int,
+    node_slot: np.ndarray,
+    node_act: np.ndarray,
+    node_mem: np.ndarray,
+    edge_ptr: np.ndarray,
+    edge_src: np.ndarray,
+    weight: np.ndarray,
+    zero: float,
+    one: float,
+    two: float,
+    mod_scale: float,
+) -> None:
+    """One time step of one genome on one environment, in place: the computed nodes
+    ``j0 .. j1`` (the genome's range of the CSR arrays, in topological order) read their
+    sources from ``vals`` (its node values by slot; the inputs and the bias already set)
+    and write their values there; node ``j``'s memory history is ``hist1[j - h0]``,
+    ``hist2[j - h0]``, and ``first`` marks an episode's first step (the missing history is
+    U(t), Eq. 2 with dt = 1). Called by ``_step_single`` and by the fused episode loop of
+    :mod:`torchagent.evaluation.fused`, so both compute the same bits."""
+    for j in range(j0, j1):
+        u = zero
+        for k in range(edge_ptr[j], edge_ptr[j + 1]):
+            u += weight[k] * vals[edge_src[k]]
+        v = u
+        m = node_mem[j]
+        if m != 0:
+            h = j - h0
+            u1 = u if first else hist1[h]
+            u2 = u if first else hist2[h]
+            hist2[h] = u1
+            hist1[h] = u
+            v = u - u1 if m == 1 else u - two * u1 + u2
+        a = node_act[j]
+        if a == 1:
+            v = min(max(v, zero), one)
+        elif a == 0:
+            v = one / (one + math.exp(-mod_scale * v))
+        else:
+            v = one / (one + math.exp(-v))
+        vals[node_slot[j]] = v
 
 
 def _step_lanes(
@@ -232,9 +268,11 @@ def _step_lanes(
 # (prange is range: no thread pool is ever started, so it is safe in forked workers and
 # from several Python threads at once). Both compile lazily, on first use.
 _KERNELS: dict[tuple[bool, bool], Callable[..., None]] = {
-    (lanes, parallel): jit(_step_lanes if lanes else _step_single, parallel=parallel)
-    for lanes in (False, True)
-    for parallel in (False, True)
+    **{(True, parallel): jit(_step_lanes, parallel=parallel) for parallel in (False, True)},
+    **{
+        (False, parallel): jit(_step_single, parallel=parallel, calls={"_forward": forward_row})
+        for parallel in (False, True)
+    },
 }
 
 

@@ -11,6 +11,7 @@ kernel, then cached on disk for later processes, :mod:`torchagent._jit`);
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -22,7 +23,24 @@ from torchagent.nn import _numba_kernels as kernels
 from torchagent.nn.module import SIGMOID_SCALE
 from torchagent.nn.program import Program
 
-__all__ = ["NumbaBackend"]
+__all__ = ["FlatNet", "NumbaBackend"]
+
+
+@dataclass(frozen=True)
+class FlatNet:
+    """A population's network as flat arrays (:meth:`NumbaBackend.flat`).
+
+    Attributes:
+        structure: ``(node_ptr, node_slot, node_act, node_mem, edge_ptr, edge_src)``.
+        weight: each edge's weight.
+        constants: 0, 1, 2 and the modified sigmoid's scale, in the weights' dtype.
+        max_slots: the most node slots of a genome.
+    """
+
+    structure: tuple[np.ndarray, ...]
+    weight: np.ndarray
+    constants: tuple[Any, ...]
+    max_slots: int
 
 
 class NumbaBackend:
@@ -78,6 +96,21 @@ class NumbaBackend:
         self._fixed = (self._np_vals, self._np_u1, self._np_u2, self._np_fresh, *self._structure)
         t = dtype.type
         self._consts = (t(0.0), t(1.0), t(2.0), t(SIGMOID_SCALE[Activation.MOD_SIGMOID]))
+
+    def flat(self, w: Tensor) -> FlatNet:
+        """The population as the kernels take it, for a loop that runs the network itself
+        (:mod:`torchagent.evaluation.fused`): the CSR structure, ``w`` as a numpy array
+        and the scalars in its dtype.
+
+        Raises:
+            ValueError: the weights are off the CPU.
+        """
+        if w.device.type != "cpu":
+            raise ValueError(f"the numba backend runs on the CPU; the weights are on {w.device}")
+        weight = np.ascontiguousarray(w.detach().numpy())
+        t = weight.dtype.type
+        consts = (t(0.0), t(1.0), t(2.0), t(SIGMOID_SCALE[Activation.MOD_SIGMOID]))
+        return FlatNet(self._structure, weight, consts, self._program.max_slots)
 
     def reset(self, mask: Any = None) -> None:
         """Start new episodes on every row, or on the rows where ``mask`` (a checked

@@ -41,7 +41,7 @@ from torchagent.nn.program import build_program
 from torchagent.nn.torch_backend import TorchBackend
 
 if TYPE_CHECKING:
-    from torchagent.nn.numba_backend import NumbaBackend
+    from torchagent.nn.numba_backend import FlatNet, NumbaBackend
 
 __all__ = ["Backend", "PopulationNet", "warm_up_numba"]
 
@@ -194,6 +194,17 @@ class PopulationNet(nn.Module):
         are kept, so the episodes go on unchanged. A no-op for numba."""
         if self._torch is not None:
             self._torch.detach()
+
+    def numba_arrays(self) -> FlatNet:
+        """The numba backend's flat arrays of this net with its current weights (for a
+        compiled loop that runs the networks itself, :mod:`torchagent.evaluation.fused`).
+
+        Raises:
+            ValueError: the net is not on the numba backend.
+        """
+        if self._numba is None:
+            raise ValueError(f"numba_arrays needs the numba backend; this net uses {self.backend}")
+        return self._numba.flat(self.weight)
 
     # --------------------------------------------------------------------- forward
     def forward(self, obs: Any, weight: Tensor | None = None, *, genomes: Any = None) -> Any:
