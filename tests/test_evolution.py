@@ -383,3 +383,28 @@ def test_a_torchagent_0_1_checkpoint_loads_with_the_legacy_algorithm(tmp_path: P
     assert state.config.diversity_target == "anchored"
     assert state.config.rate_increase_cap == 0.0 and not state.config.size_invariant_diversity
     assert state.seed_genome is None and state.generation == 2
+
+
+def test_checkpoint_formats_2_and_3_load_to_the_same_state(tmp_path: Path) -> None:
+    """Format 3 (the genomes as one JSON string) and a format-2 file (the genomes as a list
+    of dicts, as written before) load to the same state; a genomes field that is not a JSON
+    string of genomes is refused naming the field."""
+    import torch
+
+    agent = Agent(XOR(), small_config(), seed=4)
+    agent.run(2)
+    save_checkpoint(agent.state, tmp_path / "new.pt")
+    raw = torch.load(tmp_path / "new.pt", weights_only=True)
+    assert raw["format"] == "torchagent.checkpoint/3" and isinstance(raw["genomes"], str)
+    old = state_to_data(agent.state)
+    assert old["format"] == "torchagent.checkpoint/2" and isinstance(old["genomes"], list)
+    torch.save(old, tmp_path / "old.pt")
+    new_state, old_state = (
+        load_checkpoint(tmp_path / "new.pt"),
+        load_checkpoint(tmp_path / "old.pt"),
+    )
+    assert state_to_data(new_state) == state_to_data(old_state) == old
+    for bad in ([g for g in old["genomes"]], "[{not json"):
+        torch.save({**raw, "genomes": bad}, tmp_path / "bad.pt")
+        with pytest.raises(ValueError, match="genomes"):
+            load_checkpoint(tmp_path / "bad.pt")

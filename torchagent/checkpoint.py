@@ -1,5 +1,11 @@
 """Checkpoints: an :class:`~torchagent.state.EvolutionState` as plain data.
 
+Format 3 (written since issue #15) stores the population's genomes as one JSON string (the
+genome format's dicts, as format 2 held them as a list): ``torch.save`` visits every
+Python object it pickles through a Python callback, and some 100 000 small objects made a
+save of a population of 200 take 0.13 s, every generation; one string takes 0.01 s plus
+the JSON encoding, 0.06 s. Formats 1 and 2 load as before.
+
 The file is a ``torch.save`` of dicts, lists, strings and numbers only (genomes in the
 DESIGN.md genome format, the RNG as its bit-generator state), loaded back with
 ``weights_only=True`` so a checkpoint can never run code. It is written atomically (temp
@@ -9,6 +15,7 @@ checkpoint intact, and carries a format version checked on load.
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import Any
@@ -21,7 +28,10 @@ from torchagent.genome import Genome, atomic_write
 from torchagent.innovation import InnovationRegistry
 from torchagent.state import EvolutionState
 
-FORMAT = "torchagent.checkpoint/2"
+FORMAT = "torchagent.checkpoint/3"
+_FORMAT_2 = "torchagent.checkpoint/2"
+"""The format of :func:`state_to_data` (the genomes a list of dicts), and of the files
+written before format 3."""
 _FORMAT_1 = "torchagent.checkpoint/1"
 """torchagent 0.1's format. The seed genome, the problem's settings, the new-evaluated count,
 the timings and D_0's size reference were not run state yet, and its config predates the
@@ -86,7 +96,7 @@ _PLAIN_FIELDS = (
 
 def state_to_data(state: EvolutionState) -> dict[str, Any]:
     """The state as plain data (no class instances)."""
-    data: dict[str, Any] = {"format": FORMAT, "config": state.config.to_dict()}
+    data: dict[str, Any] = {"format": _FORMAT_2, "config": state.config.to_dict()}
     for name in _PLAIN_FIELDS:
         data[name] = getattr(state, name)
     data["genomes"] = [g.to_dict() for g in state.genomes]
@@ -111,7 +121,15 @@ def state_from_data(data: Any) -> EvolutionState:
         data = {**_ADDED_IN_2, **data}
         if isinstance(data.get("config"), dict):
             data["config"] = {**LEGACY, **data["config"]}
-    elif fmt != FORMAT:
+    elif fmt == FORMAT:
+        genomes = data.get("genomes")
+        if not isinstance(genomes, str):
+            raise ValueError("checkpoint has a malformed field: genomes is not a JSON string")
+        try:
+            data = {**data, "format": _FORMAT_2, "genomes": json.loads(genomes)}
+        except json.JSONDecodeError as err:
+            raise ValueError(f"checkpoint has a malformed field: genomes ({err})") from None
+    elif fmt != _FORMAT_2:
         raise ValueError(f"unsupported checkpoint format {fmt!r}; expected {FORMAT!r}")
     data = {**_ADDED_LATER, **data}
     try:
@@ -145,8 +163,10 @@ def state_from_data(data: Any) -> EvolutionState:
 
 
 def save_checkpoint(state: EvolutionState, path: str | os.PathLike[str]) -> Path:
-    """Write the state atomically; returns the path."""
+    """Write the state atomically (format 3); returns the path."""
     data = state_to_data(state)
+    data["format"] = FORMAT
+    data["genomes"] = json.dumps(data["genomes"], separators=(",", ":"))
     return atomic_write(Path(path), lambda fh: torch.save(data, fh))
 
 
