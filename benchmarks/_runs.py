@@ -77,7 +77,7 @@ def run(
     """
     changes = dict(changes or {})
     spec = registry.get(problem)
-    tag = _tag(changes, preset)
+    tag = _tag(problem, changes, preset)
     path = record_path(folder, problem, seed, changes, preset)
     config, settings = expected(problem, changes, preset)
     old = current(path, config, settings)
@@ -132,13 +132,19 @@ def record_path(
     preset: str | None = None,
 ) -> Path:
     """Where the record of a run lies (:func:`run_name` of its changes and preset)."""
-    return RESULTS / folder / f"{run_name(problem, seed, _tag(changes or {}, preset))}.json"
+    name = run_name(problem, seed, _tag(problem, changes or {}, preset))
+    return RESULTS / folder / f"{name}.json"
 
 
-def _tag(changes: Mapping[str, Any], preset: str | None) -> dict[str, Any]:
-    """What names a run: its changes and its preset, the ``default`` preset being no preset
-    (so every script finds the same default runs)."""
-    return {**changes, **({"preset": preset} if preset not in (None, "default") else {})}
+def _tag(problem: str, changes: Mapping[str, Any], preset: str | None) -> dict[str, Any]:
+    """What names a run: its changes that differ from the problem's settings under the
+    preset, and the preset, the ``default`` preset being no preset (so every script finds
+    the same default runs, and a change that a problem's default already has, such as
+    ``memory = False`` on LunarLander, names the default run)."""
+    base, defaults = registry.get(problem).preset(preset or "default")
+    own = {**AgentConfig.from_dict(dict(base)).to_dict(), **defaults}
+    kept = {k: v for k, v in changes.items() if k not in own or own[k] != v}
+    return {**kept, **({"preset": preset} if preset not in (None, "default") else {})}
 
 
 def save(path: Path, record: dict[str, Any]) -> dict[str, Any]:

@@ -94,7 +94,7 @@ def table3(seeds: list[int], make: set[str]) -> tuple[list[str], dict[str, list[
     ]
     runs: dict[str, list[dict[str, Any]]] = {}
     for problem in TABLE3:
-        on = _records(problem, seeds, {}, problem in make)
+        on = _records(problem, seeds, {"memory": True}, problem in make)
         off = _records(problem, seeds, {"memory": False}, problem in make)
         runs[f"{problem} on"], runs[f"{problem} off"] = on, off
         cells = [_cell(rs, k, seeds) for rs in (on, off) for k in ("train_fitness", "test_mean")]

@@ -118,6 +118,15 @@ _CONFIG_OVERRIDES: dict[str, dict[str, Any]] = {
     # "The controllers over long runs"). ``--preset long_run`` runs the library's.
     "mountain_car": dict(PRE_LONG_RUN),
 }
+# Where a paper benchmark's default network differs from the library's (kept by
+# ``--preset long_run``, which only puts back the library's controllers), and why.
+_NETWORK_OVERRIDES: dict[str, dict[str, Any]] = {
+    # No memory nodes (Eq. 2): chosen on the validation starts, seeds 0-4, 247.7, 29.4,
+    # 216.2, 88.8, 241.7 (mean 164.8) against -11.6, 164.4, 0.3, -39.2, 22.8 (mean 27.3)
+    # with memory (benchmarks/results/ablations.md, Table III; the test starts were not
+    # looked at to choose). ``--set memory=true`` puts them back.
+    "lunar_lander": {"memory": False},
+}
 
 
 def _paper_specs() -> list[ProblemSpec]:
@@ -134,13 +143,15 @@ def _paper_specs() -> list[ProblemSpec]:
             b.name,
             b.env_id,
             description,
-            {**config, **_CONFIG_OVERRIDES.get(b.name, {})},
+            {**config, **_NETWORK_OVERRIDES.get(b.name, {}), **_CONFIG_OVERRIDES.get(b.name, {})},
             settings,
             b.env_kwargs,
         )
-        # The long_run and paper presets start from the paper's population and
-        # generations only (not from a controller override of the defaults).
-        specs.append(dataclasses.replace(spec, long_run_config=config, paper_config=config))
+        # The paper preset starts from the paper's population and generations only, the
+        # long_run preset from those and the network's override (not from a controller
+        # override of the defaults).
+        long_run = {**config, **_NETWORK_OVERRIDES.get(b.name, {})}
+        specs.append(dataclasses.replace(spec, long_run_config=long_run, paper_config=config))
     return specs
 
 

@@ -149,3 +149,19 @@ def test_presets_of_a_problem_that_keeps_the_older_controllers() -> None:
     assert paper.improvement_clip == PAPER["improvement_clip"] != default.improvement_clip
     acrobot = registry.get("acrobot")
     assert acrobot.preset("long_run") == acrobot.preset("default")
+
+
+def test_lunar_lander_runs_without_memory_nodes_unless_asked() -> None:
+    """lunar_lander's defaults have no memory nodes (chosen on its validation starts);
+    ``long_run`` keeps that (it puts back controllers only), ``paper`` has the paper's
+    memory nodes, and ``--set memory=true`` puts them back."""
+    from torchagent import registry
+
+    spec = registry.get("lunar_lander")
+    default, long_run, paper = (
+        AgentConfig.from_dict(spec.preset(p)[0]) for p in ("default", "long_run", "paper")
+    )
+    assert default == AgentConfig(population_size=200, generations=50, memory=False)
+    assert long_run == default
+    assert paper.memory is True and AgentConfig().memory is True
+    assert AgentConfig.from_dict({**spec.preset("default")[0], "memory": True}).memory
