@@ -197,3 +197,33 @@ def test_console_logger_prints_one_line_per_generation() -> None:
 def test_format_line_marks_missing_values() -> None:
     line = format_line({"generation": 4, "fitness/best": float("-inf")})
     assert line == "gen    4  best -inf  mean ?  D_t ? / ?  N_T/N_W ?/?"
+
+
+def test_an_unchanged_champion_is_logged_again_without_rendering_again(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Each due step logs the champion's image; a champion whose genes and fitness are
+    those last drawn reuses that image (the same picture) instead of rendering it anew."""
+    from torchagent import draw
+
+    rendered: list[int] = []
+    real = draw.draw_genome
+
+    def counting(genome: Any, *args: Any, **kwargs: Any) -> Any:
+        rendered.append(len(genome.edges))
+        return real(genome, *args, **kwargs)
+
+    monkeypatch.setattr(draw, "draw_genome", counting)
+    result = run_xor()
+    champion = result.champion
+    changed = champion.with_fitness((champion.fitness or 0.0) + 1.0)
+    logger = TensorBoardLogger(tmp_path, draw_every=1, histogram_every=0, hparams=False)
+    for step, genome in enumerate((champion, champion, changed, changed), start=1):
+        logger._last_champion, logger._last_step = genome, step
+        logger._draw_champion(step)
+    logger.close()
+    assert len(rendered) == 2  # the first champion, then the one with another fitness
+    images = read_run(tmp_path).Images("champion")
+    assert [e.step for e in images] == [1, 2, 3, 4]
+    assert images[0].encoded_image_string == images[1].encoded_image_string
+    assert images[1].encoded_image_string != images[2].encoded_image_string

@@ -175,6 +175,9 @@ class TensorBoardLogger:
         self._started = False
         self._last_step: int | None = None
         self._last_drawn: int | None = None
+        # The last champion drawn and its image: an unchanged champion (same genes, same
+        # fitness, so the same picture) is logged again without rendering it again.
+        self._drawn: tuple[Genome, np.ndarray] | None = None
         self._last_champion: Genome | None = None
 
     @property
@@ -281,7 +284,12 @@ class TensorBoardLogger:
         # takes about as long to import as the rest of torchagent, which need not pay it.
         from torchagent.draw import draw_genome, figure_to_array
 
-        image = figure_to_array(draw_genome(champion))
+        drawn = self._drawn
+        if drawn is not None and drawn[0] == champion and drawn[0].fitness == champion.fitness:
+            image = drawn[1]
+        else:
+            image = figure_to_array(draw_genome(champion))
+            self._drawn = (champion, image)
         self.writer.add_image("champion", image, step, dataformats="HWC")
         self._last_drawn = step
 
