@@ -570,8 +570,7 @@ def test_fused_episodes_equal_the_step_by_step_rollout(
     assert any(n.memory for g in genomes for n in g.nodes.values())
     seeds = [int(s) for s in np.random.default_rng(3).integers(0, 2**31 - 1, 24 * envs)]
     actions, scaler = ActionMap(probe.action_space), ObservationScaler(probe.observation_space)
-    rollout_module = importlib.import_module("torchagent.evaluation.rollout")
-    monkeypatch.setattr(rollout_module, "PARALLEL_ROWS", 1)  # two threads on these few rows
+    monkeypatch.setattr(fused_module, "PARALLEL_ROWS", 1)  # two threads on any rows
     used: list[bool] = []  # the fused loop's variants (parallel or not), call by call
     compiled = fused_module.jit
 

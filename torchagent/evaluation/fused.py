@@ -37,6 +37,11 @@ CHUNK = 4
 """Rows a thread takes at a time (numba's ``parallel_chunksize``): small, so that the
 threads finish together although episodes end at different steps."""
 
+PARALLEL_ROWS = 2 * CHUNK
+"""Batches of fewer rows than this run on one thread: a row is a whole episode (tens of
+microseconds at least), so splitting pays from a few rows on, where a step-by-step
+rollout's per-step calls need :data:`torchagent.evaluation.rollout.PARALLEL_ROWS`."""
+
 _OBSERVATION, _REWARD = 1, 2  # what made a row fail (``failed_what``)
 
 
@@ -48,6 +53,7 @@ _row: Callable[..., tuple[float, bool]]
 
 
 def _episodes(
+    n_in: int,
     obs: np.ndarray,
     state: np.ndarray,
     c: np.ndarray,
@@ -78,24 +84,27 @@ def _episodes(
     failed_at: np.ndarray,
     failed_what: np.ndarray,
 ) -> None:
-    """Every row's episode, from its reset observation ``obs[b]`` and state ``state[:, b]``
-    (both stepped in place), by the network of genome ``b // envs`` (its node values in
-    ``vals[b]``, its memory history in ``hist1[b]``, ``hist2[b]`` by node index within the
-    genome) and ``_row`` (the task's step, bound when compiled). A row ends when its episode
-    terminates, after ``limit`` steps (the env's time limit), after ``max_steps`` (< 0:
-    none), or when it meets a non-finite observation (before a step) or reward: then
-    ``failed_at[b]`` is the step and ``failed_what[b]`` says which."""
-    n_in = obs.shape[1]
+    """Every row's episode, from its reset observation ``obs[b, 0, :n_in]`` and state
+    ``state[b, :, 0]`` (both stepped in place: the task's step sees them as copy 0 of a
+    ``(state_dim, 1)`` state and a ``(1, n_in)`` observation), by the network of genome
+    ``b // envs`` (its node values in ``vals[b]``, its memory history in ``hist1[b]``,
+    ``hist2[b]`` by node index within the genome) and ``_row`` (the task's step, bound when
+    compiled). Every row's arrays are its own and padded to whole cache lines, so threads
+    never write to a line another reads. A row ends when its episode terminates, after
+    ``limit`` steps (the env's time limit), after ``max_steps`` (< 0: none), or when it
+    meets a non-finite observation (before a step) or reward: then ``failed_at[b]`` is the
+    step and ``failed_what[b]`` says which."""
     for b in _jit.prange(obs.shape[0]):
         g = b // envs
         j0, j1 = node_ptr[g], node_ptr[g + 1]
         row, h1, h2, own = vals[b], hist1[b], hist2[b], scratch[b]
+        st, ob = state[b], obs[b]
         total = 0.0
         t = 0
         while True:
             finite = True
             for i in range(n_in):
-                if not math.isfinite(obs[b, i]):
+                if not math.isfinite(ob[0, i]):
                     finite = False
             if not finite:
                 failed_at[b] = t
@@ -104,7 +113,7 @@ def _episodes(
             if max_steps >= 0 and t >= max_steps:
                 break
             for i in range(n_in):  # ObservationScaler in float64, then the net's dtype
-                row[i] = np.float64(obs[b, i]) * scale[i] + shift[i]
+                row[i] = np.float64(ob[0, i]) * scale[i] + shift[i]
             row[n_in] = one
             _forward(  # noqa: F821 (bound when compiled)
                 row, h1, h2, j0, t == 0, j0, j1, node_slot, node_act, node_mem,
@@ -122,17 +131,17 @@ def _episodes(
                     if y > top:
                         top = y
                         best = k
-            reward, terminated = _row(state, state, obs, b, start + best, c, own)  # noqa: F821
-            steps[b] += 1
+            reward, terminated = _row(st, st, ob, 0, start + best, c, own)  # noqa: F821
+            t += 1
             if not math.isfinite(reward):
-                failed_at[b] = t
+                failed_at[b] = t - 1
                 failed_what[b] = _REWARD
                 break
             total += reward
-            t += 1
             if terminated or t >= limit:
                 break
         returns[b] = total
+        steps[b] = t
 
 
 def can_fuse(net: PopulationNet, env: Any, actions: ActionMap) -> bool:
@@ -154,7 +163,6 @@ def fused_rollout(
     observations: ObservationScaler,
     max_steps: int | None,
     threads: int,
-    parallel_rows: int,
 ) -> tuple[np.ndarray, np.ndarray, list[tuple[int, int, str]]]:
     """Every row's episode in one compiled loop (see the module docstring); the env is
     reset with ``seeds`` and then stepped by the loop, so it must be reset again before it
@@ -165,22 +173,28 @@ def fused_rollout(
         sets to -inf), the steps, and ``(row, step, "observation" | "reward")`` of each
         failed row in row order.
     """
-    obs = np.array(env.reset(seed=list(seeds)), dtype=np.float32)
-    step, c, width, state, limit = env.row_kernel()
+    reset = np.asarray(env.reset(seed=list(seeds)), dtype=np.float32)
+    step, c, width, env_state, limit = env.row_kernel()
     flat = net.numba_arrays()
     node_ptr = flat.structure[0]
     b, e = net.batch_size, net.envs_per_genome
     dt = flat.weight.dtype
     span = max(int(np.diff(node_ptr).max()), 1)
-    vals = np.zeros((b, flat.max_slots), dt)
-    hist1 = np.zeros((b, span), dt)
-    hist2 = np.zeros((b, span), dt)
+    # Each row's own copies, padded to whole cache lines (see _episodes).
+    d, n_in = env_state.shape[0], reset.shape[1]
+    state = np.zeros((b, _line(d, 8), 1))
+    state[:, :d, 0] = env_state.T
+    obs = np.zeros((b, 1, _line(n_in, 4)), np.float32)
+    obs[:, 0, :n_in] = reset
+    vals = np.zeros((b, _line(flat.max_slots, dt.itemsize)), dt)
+    hist1 = np.zeros((b, _line(span, dt.itemsize)), dt)
+    hist2 = np.zeros((b, _line(span, dt.itemsize)), dt)
     returns = np.zeros(b)
     steps = np.zeros(b, dtype=np.int64)
     failed_at = np.full(b, -1, dtype=np.int64)
     failed_what = np.zeros(b, dtype=np.int8)
-    scratch = np.empty((b, max(width, 1)))
-    parallel = threads > 1 and b >= parallel_rows
+    scratch = np.empty((b, _line(max(width, 1), 8)))
+    parallel = threads > 1 and b >= PARALLEL_ROWS
     loop = jit(
         _episodes,
         parallel=parallel,
@@ -189,7 +203,7 @@ def fused_rollout(
     chunks = numba_module().parallel_chunksize(CHUNK) if parallel else nullcontext()
     with thread_count(threads if parallel else 1), chunks:
         loop(
-            obs, state, c, scratch, int(limit), -1 if max_steps is None else int(max_steps),
+            n_in, obs, state, c, scratch, int(limit), -1 if max_steps is None else int(max_steps),
             e, int(actions.start), int(actions.n_outputs), observations.scale,
             observations.shift, vals, hist1, hist2, *flat.structure, flat.weight,
             *flat.constants, returns, steps, failed_at, failed_what,
@@ -199,6 +213,12 @@ def fused_rollout(
         (int(r), int(failed_at[r]), names[int(failed_what[r])]) for r in np.flatnonzero(failed_what)
     ]
     return returns, steps, failures
+
+
+def _line(n: int, itemsize: int) -> int:
+    """``n`` values of ``itemsize`` bytes rounded up to whole 64-byte cache lines."""
+    per = 64 // itemsize
+    return -(-n // per) * per
 
 
 def _forward_row() -> Any:

@@ -90,7 +90,8 @@ def rollout(
     (Acrobot-v1 and CartPole-v1) plays every row's whole episode in one compiled loop
     (:mod:`torchagent.evaluation.fused`): the same operations on the same values, so the
     same returns, steps and failures, without a call from Python per step (rows are
-    split over ``threads`` threads from :data:`PARALLEL_ROWS` rows on). Afterwards the env
+    split over ``threads`` threads from :data:`torchagent.evaluation.fused.PARALLEL_ROWS`
+    rows on). Afterwards the env
     must be reset before it is stepped again.
 
     Raises:
@@ -110,7 +111,7 @@ def rollout(
         )
     if fused and can_fuse(net, env, actions):
         returns, steps, failures = fused_rollout(
-            net, env, seeds, actions, observations, max_steps, threads, PARALLEL_ROWS
+            net, env, seeds, actions, observations, max_steps, threads
         )
         for row, t, what in failures:
             _warn(name, seeds[row], what, t)
