@@ -656,3 +656,8 @@ def test_fused_episodes_fail_rows_as_the_step_by_step_rollout(
     assert 0 < failed.sum() < 30 and len(logged[True]) == failed.sum()
     assert any("observation" in m for m in logged[True])
     assert any("reward" in m for m in logged[True])
+    # The fused loop stepped the env's state itself: the env refuses to step until reset.
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(30, dtype=np.int64))
+    env.reset(seed=seeds)
+    env.step(np.zeros(30, dtype=np.int64))
