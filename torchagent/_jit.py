@@ -28,7 +28,7 @@ the other's compiled code (the callees stay plain Python functions, callable and
 as such): one per-copy step of a task can then serve both the env's own loop and the
 fused episode loop of a rollout. numba checks a cached entry against the caller's source
 only, not its callees'; so a caller compiled with ``calls`` is a copy named for the names
-it binds and a digest of the callees' source (:func:`_bound`), and an edited callee gives
+it binds and a digest of the callees' source (:func:`bind`), and an edited callee gives
 a new cache entry instead of a stale one.
 
 Threads: :class:`thread_count` sets how many threads the parallel variants of a block get,
@@ -118,18 +118,10 @@ def _compiled(
     numba = numba_module()
     options: dict[str, Any] = {"fastmath": False, "cache": True, "nogil": True}
     if calls:
-        fn = _bound(fn, calls)
+        fn = bind(fn, dict(calls), compiled=True)
     if parallel:
         return numba.njit(parallel=True, **options)(_renamed(fn, "parallel"))
     return numba.njit(**options)(fn)
-
-
-def _bound(
-    fn: Callable[..., Any], calls: tuple[tuple[str, Callable[..., Any]], ...]
-) -> Callable[..., Any]:
-    """``fn`` with each name of ``calls`` bound to that function's compiled code
-    (:func:`bind`)."""
-    return bind(fn, {name: callee for name, callee in calls}, compiled=True)
 
 
 def bind(

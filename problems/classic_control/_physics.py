@@ -39,7 +39,7 @@ class Physics:
     its own; it reads all of column ``j`` of ``state`` before it writes ``new_state``,
     which may be ``state``. The reward is that of a copy that has not terminated before.
     :func:`run_rows` runs it over every copy (the numpy backend's step); a rollout may run
-    it inside its own compiled episode loop (:mod:`torchagent.evaluation.rollout`)."""
+    it inside its own compiled episode loop (:mod:`torchagent.evaluation.fused`)."""
     row_scratch: int = 0
     """Scratch values per copy that :attr:`row_step` uses."""
 

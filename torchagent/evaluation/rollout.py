@@ -91,8 +91,7 @@ def rollout(
     (:mod:`torchagent.evaluation.fused`): the same operations on the same values, so the
     same returns, steps and failures, without a call from Python per step (rows are
     split over ``threads`` threads from :data:`torchagent.evaluation.fused.PARALLEL_ROWS`
-    rows on). Afterwards the env
-    must be reset before it is stepped again.
+    rows on). Afterwards the env must be reset before it is stepped again.
 
     Raises:
         ValueError: the sizes of ``net``, ``env`` and ``seeds`` disagree, or ``threads``

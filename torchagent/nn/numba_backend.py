@@ -26,6 +26,13 @@ from torchagent.nn.program import Program
 __all__ = ["FlatNet", "NumbaBackend"]
 
 
+def _constants(dtype: np.dtype) -> tuple[Any, ...]:
+    """The kernels' scalars in ``dtype``: 0, 1, 2 and the modified sigmoid's scale (so
+    that numba types a float32 kernel in float32 throughout)."""
+    t = dtype.type
+    return t(0.0), t(1.0), t(2.0), t(SIGMOID_SCALE[Activation.MOD_SIGMOID])
+
+
 @dataclass(frozen=True)
 class FlatNet:
     """A population's network as flat arrays (:meth:`NumbaBackend.flat`).
@@ -94,8 +101,7 @@ class NumbaBackend:
         # The kernel's arguments that stay put from call to call (Python work is most of a
         # step's cost at a few hundred rows): the state, then the structure.
         self._fixed = (self._np_vals, self._np_u1, self._np_u2, self._np_fresh, *self._structure)
-        t = dtype.type
-        self._consts = (t(0.0), t(1.0), t(2.0), t(SIGMOID_SCALE[Activation.MOD_SIGMOID]))
+        self._consts = _constants(dtype)
 
     def flat(self, w: Tensor) -> FlatNet:
         """The population as the kernels take it, for a loop that runs the network itself
@@ -108,9 +114,7 @@ class NumbaBackend:
         if w.device.type != "cpu":
             raise ValueError(f"the numba backend runs on the CPU; the weights are on {w.device}")
         weight = np.ascontiguousarray(w.detach().numpy())
-        t = weight.dtype.type
-        consts = (t(0.0), t(1.0), t(2.0), t(SIGMOID_SCALE[Activation.MOD_SIGMOID]))
-        return FlatNet(self._structure, weight, consts, self._program.max_slots)
+        return FlatNet(self._structure, weight, _constants(weight.dtype), self._program.max_slots)
 
     def reset(self, mask: Any = None) -> None:
         """Start new episodes on every row, or on the rows where ``mask`` (a checked
