@@ -385,26 +385,45 @@ def test_a_torchagent_0_1_checkpoint_loads_with_the_legacy_algorithm(tmp_path: P
     assert state.seed_genome is None and state.generation == 2
 
 
-def test_checkpoint_formats_2_and_3_load_to_the_same_state(tmp_path: Path) -> None:
-    """Format 3 (the genomes as one JSON string) and a format-2 file (the genomes as a list
-    of dicts, as written before) load to the same state; a genomes field that is not a JSON
-    string of genomes is refused naming the field."""
+def test_checkpoint_formats_2_3_and_4_load_to_the_same_state(tmp_path: Path) -> None:
+    """Format 4 (the genomes as packed tensors), a format-3 file (one JSON string of genome
+    dicts) and a format-2 file (a list of dicts) load to the same state, fitness included
+    (a genome without one keeps none); a damaged genomes field of each is refused naming
+    the field."""
+    import json
+
     import torch
 
     agent = Agent(XOR(), small_config(), seed=4)
     agent.run(2)
+    agent.state.genomes[3] = agent.state.genomes[3].with_fitness(None)
     save_checkpoint(agent.state, tmp_path / "new.pt")
     raw = torch.load(tmp_path / "new.pt", weights_only=True)
-    assert raw["format"] == "torchagent.checkpoint/3" and isinstance(raw["genomes"], str)
+    assert raw["format"] == "torchagent.checkpoint/4"
+    assert isinstance(raw["genomes"]["weights"], torch.Tensor)
     old = state_to_data(agent.state)
     assert old["format"] == "torchagent.checkpoint/2" and isinstance(old["genomes"], list)
     torch.save(old, tmp_path / "old.pt")
-    new_state, old_state = (
-        load_checkpoint(tmp_path / "new.pt"),
-        load_checkpoint(tmp_path / "old.pt"),
-    )
-    assert state_to_data(new_state) == state_to_data(old_state) == old
-    for bad in ([g for g in old["genomes"]], "[{not json"):
-        torch.save({**raw, "genomes": bad}, tmp_path / "bad.pt")
+    three = {**old, "format": "torchagent.checkpoint/3", "genomes": json.dumps(old["genomes"])}
+    torch.save(three, tmp_path / "three.pt")
+    states = [load_checkpoint(tmp_path / f"{n}.pt") for n in ("new", "three", "old")]
+    assert all(state_to_data(s) == old for s in states)
+    assert states[0].genomes[3].fitness is None and states[0].genomes[0].fitness is not None
+    assert [g.fitness for g in states[0].genomes] == [g.fitness for g in agent.state.genomes]
+    packed = raw["genomes"]
+    damaged = [
+        {**raw, "genomes": bad}
+        for bad in (
+            "not packed",
+            {**packed, "weights": packed["weights"].float()},
+            {**packed, "edge_offsets": packed["edge_offsets"][:-1]},
+            {**packed, "node_props": torch.full_like(packed["node_props"], 9)},
+            {**packed, "edges": torch.full_like(packed["edges"], 1)},
+            {**packed, "edges": packed["edges"] * torch.tensor([1, 1, 0], dtype=torch.int32)},
+            {**packed, "scored": packed["scored"][:-1]},
+        )
+    ] + [{**three, "genomes": bad} for bad in (old["genomes"], "[{not json")]
+    for bad_data in damaged:
+        torch.save(bad_data, tmp_path / "bad.pt")
         with pytest.raises(ValueError, match="genomes"):
             load_checkpoint(tmp_path / "bad.pt")

@@ -1,10 +1,12 @@
 """Checkpoints: an :class:`~torchagent.state.EvolutionState` as plain data.
 
-Format 3 (written since issue #15) stores the population's genomes as one JSON string (the
-genome format's dicts, as format 2 held them as a list): ``torch.save`` visits every
-Python object it pickles through a Python callback, and some 100 000 small objects made a
-save of a population of 200 take 0.13 s, every generation; one string takes 0.01 s plus
-the JSON encoding, 0.06 s. Formats 1 and 2 load as before.
+Format 4 (written since issue #15) stores the population's genomes as a few flat tensors
+(:mod:`torchagent.parallel.packing`'s arrays, the form they travel to Ray workers in, plus
+their fitness): ``torch.save`` visits every Python object it pickles through a Python
+callback, and the genome format's dicts (format 2: some 100 000 small objects) made a save
+of a population of 200 take 0.13 s, every generation; format 3's one JSON string of those
+dicts 0.08 s (building the dicts and encoding them); format 4 about 0.01 s. Formats 1 to 3
+load as before.
 
 The file is a ``torch.save`` of dicts, lists, strings and numbers only (genomes in the
 DESIGN.md genome format, the RNG as its bit-generator state), loaded back with
@@ -16,6 +18,7 @@ checkpoint intact, and carries a format version checked on load.
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -26,12 +29,27 @@ import torch
 from torchagent.config import LEGACY, AgentConfig
 from torchagent.genome import Genome, atomic_write
 from torchagent.innovation import InnovationRegistry
+from torchagent.parallel.packing import PackedGenomes, pack, unpack
 from torchagent.state import EvolutionState
 
-FORMAT = "torchagent.checkpoint/3"
+FORMAT = "torchagent.checkpoint/4"
+_FORMAT_3 = "torchagent.checkpoint/3"
+"""The genomes as one JSON string of the genome format's dicts (written in December 2026)."""
 _FORMAT_2 = "torchagent.checkpoint/2"
 """The format of :func:`state_to_data` (the genomes a list of dicts), and of the files
 written before format 3."""
+_PACKED = {
+    "node_offsets": torch.int64,
+    "node_ids": torch.int32,
+    "node_props": torch.uint8,
+    "edge_offsets": torch.int64,
+    "edges": torch.int32,
+    "weights": torch.float64,
+    "fitness": torch.float64,
+    "scored": torch.bool,
+}
+"""Format 4's genome tensors and their dtypes: the :class:`PackedGenomes` arrays, each
+genome's fitness and whether it has one (``fitness`` is NaN where it has none)."""
 _FORMAT_1 = "torchagent.checkpoint/1"
 """torchagent 0.1's format. The seed genome, the problem's settings, the new-evaluated count,
 the timings and D_0's size reference were not run state yet, and its config predates the
@@ -100,12 +118,21 @@ def state_to_data(state: EvolutionState) -> dict[str, Any]:
     for name in _PLAIN_FIELDS:
         data[name] = getattr(state, name)
     data["genomes"] = [g.to_dict() for g in state.genomes]
-    data["champion"] = None if state.champion is None else state.champion.to_dict()
-    data["seed_genome"] = None if state.seed_genome is None else state.seed_genome.to_dict()
-    data["validated"] = None if state.validated is None else state.validated.to_dict()
-    data["registry"] = state.registry.to_state()
-    data["rng"] = state.rng.bit_generator.state
+    data.update(_genome_fields(state))
     return data
+
+
+def _genome_fields(state: EvolutionState) -> dict[str, Any]:
+    """The champion, seed and validated genomes (genome-format dicts), the innovation
+    registry and the RNG, as plain data."""
+    return {
+        name: None if g is None else g.to_dict()
+        for name, g in (
+            ("champion", state.champion),
+            ("seed_genome", state.seed_genome),
+            ("validated", state.validated),
+        )
+    } | {"registry": state.registry.to_state(), "rng": state.rng.bit_generator.state}
 
 
 def state_from_data(data: Any) -> EvolutionState:
@@ -122,6 +149,8 @@ def state_from_data(data: Any) -> EvolutionState:
         if isinstance(data.get("config"), dict):
             data["config"] = {**LEGACY, **data["config"]}
     elif fmt == FORMAT:
+        data = {**data, "format": _FORMAT_2, "genomes": _unpack_genomes(data.get("genomes"))}
+    elif fmt == _FORMAT_3:
         genomes = data.get("genomes")
         if not isinstance(genomes, str):
             raise ValueError("checkpoint has a malformed field: genomes is not a JSON string")
@@ -144,7 +173,8 @@ def state_from_data(data: Any) -> EvolutionState:
         )
         for name in _PLAIN_FIELDS:
             setattr(state, name, data[name])
-        state.genomes = [Genome.from_dict(g) for g in data["genomes"]]
+        genomes = data["genomes"]
+        state.genomes = [g if isinstance(g, Genome) else Genome.from_dict(g) for g in genomes]
         champion = data["champion"]
         state.champion = None if champion is None else Genome.from_dict(champion)
         seed_genome = data["seed_genome"]
@@ -162,11 +192,93 @@ def state_from_data(data: Any) -> EvolutionState:
     return state
 
 
+def _pack_genomes(genomes: list[Genome]) -> dict[str, Any]:
+    """Format 4's genomes field: sizes and the :data:`_PACKED` tensors."""
+    if not genomes:
+        return {"count": 0}
+    packed = pack(genomes)
+    fitness = [math.nan if g.fitness is None else g.fitness for g in genomes]
+    field: dict[str, Any] = {
+        "count": len(genomes),
+        "n_inputs": packed.n_inputs,
+        "n_outputs": packed.n_outputs,
+        "fitness": torch.tensor(fitness, dtype=torch.float64),
+        "scored": torch.tensor([g.fitness is not None for g in genomes], dtype=torch.bool),
+    }
+    for name in _PACKED:
+        if name not in field:
+            field[name] = torch.from_numpy(getattr(packed, name))
+    return field
+
+
+def _unpack_genomes(field: Any) -> list[Genome]:
+    """The genomes of format 4's genomes field, each validated.
+
+    Raises:
+        ValueError: naming the genomes field and what is wrong with it.
+    """
+    bad = "checkpoint has a malformed field: genomes"
+    if not isinstance(field, dict) or not isinstance(field.get("count"), int):
+        raise ValueError(f"{bad} (expected a dict of packed genomes with a count)")
+    count = field["count"]
+    if count == 0:
+        return []
+    arrays: dict[str, np.ndarray] = {}
+    for name, dtype in _PACKED.items():
+        value = field.get(name)
+        if not isinstance(value, torch.Tensor) or value.dtype != dtype:
+            raise ValueError(f"{bad} ({name} is not a {dtype} tensor)")
+        arrays[name] = value.numpy()
+    n_in, n_out = field.get("n_inputs"), field.get("n_outputs")
+    if not isinstance(n_in, int) or not isinstance(n_out, int):
+        raise ValueError(f"{bad} (n_inputs and n_outputs must be integers)")
+    for offsets, rows in (("node_offsets", "node_ids"), ("edge_offsets", "weights")):
+        o = arrays[offsets]
+        if (
+            o.shape != (count + 1,)
+            or o[0] != 0
+            or np.any(np.diff(o) < 0)
+            or o[-1] != len(arrays[rows])
+        ):
+            raise ValueError(f"{bad} ({offsets} does not index {count} genomes' {rows})")
+    shapes = {
+        "node_props": (len(arrays["node_ids"]), 2),
+        "edges": (len(arrays["weights"]), 3),
+        "fitness": (count,),
+        "scored": (count,),
+    }
+    for name, shape in shapes.items():
+        if arrays[name].shape != shape:
+            raise ValueError(f"{bad} ({name} has shape {arrays[name].shape}, not {shape})")
+    packed = PackedGenomes(n_in, n_out, *(arrays[n] for n in list(_PACKED)[:6]))
+    try:
+        genomes = unpack(packed)
+    except ValueError as err:  # an unknown activation
+        raise ValueError(f"{bad} ({err})") from None
+    out = []
+    no, eo = arrays["node_offsets"], arrays["edge_offsets"]
+    for i, (g, fit, scored) in enumerate(
+        zip(genomes, arrays["fitness"].tolist(), arrays["scored"].tolist(), strict=True)
+    ):
+        try:
+            if len(g.edges) != eo[i + 1] - eo[i]:
+                raise ValueError("two edges share an innovation number")
+            if len(g.nodes) != g.first_hidden_id - n_out + no[i + 1] - no[i]:
+                raise ValueError("two nodes share an id")
+            g.validate()
+        except ValueError as err:
+            raise ValueError(f"{bad} (genome {i}: {err})") from None
+        out.append(g.with_fitness(fit if scored else None))
+    return out
+
+
 def save_checkpoint(state: EvolutionState, path: str | os.PathLike[str]) -> Path:
-    """Write the state atomically (format 3); returns the path."""
-    data = state_to_data(state)
-    data["format"] = FORMAT
-    data["genomes"] = json.dumps(data["genomes"], separators=(",", ":"))
+    """Write the state atomically (format 4); returns the path."""
+    data: dict[str, Any] = {"format": FORMAT, "config": state.config.to_dict()}
+    for name in _PLAIN_FIELDS:
+        data[name] = getattr(state, name)
+    data["genomes"] = _pack_genomes(state.genomes)
+    data.update(_genome_fields(state))
     return atomic_write(Path(path), lambda fh: torch.save(data, fh))
 
 
