@@ -156,8 +156,12 @@ def plot_history(
     x_column = "generation"
     if all(FINETUNE_X in h for h in histories):
         x_column = FINETUNE_X
-    fig = Figure(figsize=(15, 8.6), layout="constrained")
-    axes = fig.subplots(2, 3, sharex=True).ravel()
+    # Fixed margins, not layout="constrained": the constrained engine measures every tick
+    # label and draws the figure twice, 2.1 s of a run's end (against about 1 s).
+    fig = Figure(figsize=(15, 8.6))
+    margins = {"left": 0.05, "right": 0.99, "top": 0.93, "wspace": 0.22, "hspace": 0.12}
+    grid = {**margins, "bottom": 0.12 if several else 0.07}
+    axes = fig.subplots(2, 3, sharex=True, gridspec_kw=grid).ravel()
     for ax, (panel, ylabel, spec) in zip(axes, PANELS, strict=True):
         styles: dict[str, Any] = {}
         for r, history in enumerate(histories):
@@ -195,7 +199,7 @@ def plot_history(
             Line2D([], [], color=_COLOURS[r % len(_COLOURS)], linewidth=2)
             for r in range(len(names))
         ]
-        fig.legend(handles, names, loc="outside lower center", ncols=min(len(names), 6))
+        fig.legend(handles, names, loc="lower center", ncols=min(len(names), 6))
     fig.suptitle(title or (names[0] if not several else f"{len(names)} runs"), fontsize=12)
     if path is not None:
         target = Path(path)
