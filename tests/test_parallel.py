@@ -10,6 +10,8 @@ statistics are off.
 from __future__ import annotations
 
 import csv
+import dataclasses
+import math
 import os
 import re
 import signal
@@ -32,7 +34,7 @@ from torchagent.cli import main  # noqa: E402
 from torchagent.config import AgentConfig  # noqa: E402
 from torchagent.evaluation import EpisodicProblem, Rollout  # noqa: E402
 from torchagent.evolution import Agent  # noqa: E402
-from torchagent.genome import Genome  # noqa: E402
+from torchagent.genome import EdgeGene, Genome  # noqa: E402
 from torchagent.parallel import (  # noqa: E402
     InProcess,
     RayExecutor,
@@ -64,6 +66,66 @@ def test_packing_round_trips_genomes_exactly() -> None:
         assert list(a.nodes) == list(b.nodes) and list(a.edges) == list(b.edges)
         assert [e.weight for e in a.edges.values()] == [e.weight for e in b.edges.values()]
     assert pack(genomes).nbytes < 24 * sum(len(g.nodes) + len(g.edges) for g in genomes)
+
+
+def test_unpacking_shares_equal_genes_but_keeps_the_sign_of_a_zero_weight() -> None:
+    """Genes equal in every field come back as one object; a zero weight keeps its sign
+    (0.0 == -0.0, so a shared gene would turn one into the other); an activation index
+    that is none is refused."""
+    g = _population("acrobot", 1)[0]
+    first = next(iter(g.edges.values()))
+    signed = [
+        Genome(g.n_inputs, g.n_outputs, g.nodes, {**g.edges, first.innovation: e})
+        for e in (
+            EdgeGene(first.source, first.target, 0.0, first.innovation),
+            EdgeGene(first.source, first.target, -0.0, first.innovation),
+        )
+    ]
+    back = unpack(pack([g, g, *signed]))
+    assert back[0] == back[1] == g
+    assert all(a is b for a, b in zip(back[0].edges.values(), back[1].edges.values(), strict=True))
+    assert [math.copysign(1.0, b.edges[first.innovation].weight) for b in back[2:]] == [1, -1]
+    packed = pack([g])
+    bad = dataclasses.replace(packed, node_props=np.full_like(packed.node_props, 7))
+    with pytest.raises(ValueError, match="not a valid Activation"):
+        unpack(bad)
+
+
+def test_packed_genomes_build_the_same_program_and_play_the_same() -> None:
+    """What a Ray worker does with a chunk: the program built from the packed arrays equals
+    the one of the genome objects (every array, dtype included), the problem plays them to
+    the same returns, and a bad packed genome is refused naming it as a genome would be."""
+    from torchagent.nn.program import build_program
+
+    genomes = _population("acrobot", 3)
+    packed = pack(genomes)
+    a, b = build_program(genomes), build_program(packed)
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray):
+            assert x.dtype == y.dtype and np.array_equal(x, y), f.name
+        else:
+            assert x == y, f.name
+    problem = registry.get("acrobot").build({"scenarios": 2})
+    assert isinstance(problem, EpisodicProblem) and problem.plays_packed
+    seeds = [11, 12]
+    direct, from_packed = problem.play_chunk(genomes, seeds), problem.play_chunk(packed, seeds)
+    assert np.array_equal(direct.returns, from_packed.returns)
+    assert np.array_equal(direct.steps, from_packed.steps)
+    g = next(i for i, x in enumerate(genomes) if x.num_hidden)
+    hidden = genomes[g].hidden_ids()[0]
+    out = genomes[g].output_ids[0]
+    cyclic = list(genomes)
+    cyclic[g] = Genome(
+        genomes[g].n_inputs,
+        genomes[g].n_outputs,
+        genomes[g].nodes,
+        {**genomes[g].edges, 10**6: EdgeGene(out, hidden, 1.0, 10**6),
+         10**6 + 1: EdgeGene(hidden, out, 1.0, 10**6 + 1)},
+    )  # fmt: skip
+    for form in (cyclic, pack(cyclic)):
+        with pytest.raises(ValueError, match=f"genome {g} has a cycle"):
+            build_program(form)
 
 
 def test_packing_refuses_mixed_or_no_genomes() -> None:

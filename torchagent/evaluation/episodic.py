@@ -19,6 +19,7 @@ from torchagent.evaluation.spaces import ActionMap, ObservationScaler
 from torchagent.genome import Genome
 from torchagent.nn.population import PopulationNet
 from torchagent.parallel.executor import Executor, InProcess
+from torchagent.parallel.packing import PackedGenomes
 from torchagent.problem import EnvFactory, Evaluation
 
 BOX2D_ENTRY_POINT = "gymnasium.envs.box2d"
@@ -294,7 +295,7 @@ class EpisodicProblem:
         means = np.where(np.isfinite(means), means, -math.inf)
         return Evaluation(means.tolist(), episodes=returns.size, env_steps=out.env_steps)
 
-    def _play(self, genomes: Sequence[Genome], seeds: Sequence[int]) -> Rollout:
+    def _play(self, genomes: Sequence[Genome] | PackedGenomes, seeds: Sequence[int]) -> Rollout:
         """Every genome on every seed: rows genome-major, ``len(seeds)`` rows per genome."""
         e = len(seeds)
         on_cpu = self.device is None or self.device.type == "cpu"
@@ -331,10 +332,17 @@ class EpisodicProblem:
             if close is not None:
                 close()
 
-    def play_chunk(self, genomes: Sequence[Genome], seeds: Sequence[int]) -> Rollout:
+    plays_packed = True
+    """:meth:`play_chunk` takes :class:`~torchagent.parallel.packing.PackedGenomes` too
+    (what a Ray worker receives), building the networks from the arrays."""
+
+    def play_chunk(
+        self, genomes: Sequence[Genome] | PackedGenomes, seeds: Sequence[int]
+    ) -> Rollout:
         """Every genome on every seed, in this process, all in one batch: rows genome-major,
         ``len(seeds)`` rows per genome. A row depends on its genome and its seed only, so
-        the genomes may be cut into chunks played anywhere (:mod:`torchagent.parallel`)."""
+        the genomes may be cut into chunks played anywhere (:mod:`torchagent.parallel`).
+        ``genomes`` may be packed (:attr:`plays_packed`)."""
         return self._play(genomes, seeds)
 
     def __getstate__(self) -> dict[str, Any]:

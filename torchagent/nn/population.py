@@ -42,6 +42,7 @@ from torchagent.nn.torch_backend import TorchBackend
 
 if TYPE_CHECKING:
     from torchagent.nn.numba_backend import FlatNet, NumbaBackend
+    from torchagent.parallel.packing import PackedGenomes
 
 __all__ = ["Backend", "PopulationNet", "warm_up_numba"]
 
@@ -85,7 +86,8 @@ class PopulationNet(nn.Module):
         genomes: the genomes; all with the same ``n_inputs`` and ``n_outputs``; of any
             sizes otherwise. They are checked for what evaluation needs (node ids,
             properties, dangling edges, edges into inputs, finite weights, cycles); run
-            :meth:`Genome.validate` for the rest.
+            :meth:`Genome.validate` for the rest. Or the same as
+            :class:`~torchagent.parallel.packing.PackedGenomes` (what a Ray worker gets).
         envs_per_genome: environments (rows) per genome, ``E >= 1``.
         backend: ``"torch"``, ``"numba"`` or ``"auto"`` (numba on the CPU, else torch).
         dtype: ``torch.float32`` or ``torch.float64``, for weights and computation.
@@ -109,7 +111,7 @@ class PopulationNet(nn.Module):
 
     def __init__(
         self,
-        genomes: Sequence[Genome],
+        genomes: Sequence[Genome] | PackedGenomes,
         envs_per_genome: int = 1,
         *,
         backend: Backend = "auto",

@@ -14,8 +14,9 @@ recompiled every generation.
 
 from __future__ import annotations
 
+import functools
 import itertools
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from operator import attrgetter
 
@@ -24,6 +25,7 @@ import numpy as np
 from torchagent import graph
 from torchagent.genome import Activation, Genome
 from torchagent.nn.module import SIGMOID_SCALE
+from torchagent.parallel.packing import PackedGenomes, unpack_one
 
 __all__ = [
     "ALL_MOD_SIGMOID",
@@ -92,20 +94,12 @@ def _check_genomes(genomes: Sequence[Genome]) -> tuple[int, int]:
     return n_in, n_out
 
 
-def build_program(genomes: Sequence[Genome]) -> Program:
-    """Flatten and check the genomes, order each one topologically, lay out the CSR.
-
-    Raises:
-        ValueError: mismatched sizes, a missing input/bias/output node, a node with an
-            invalid activation or memory type, a dangling edge, an edge into an input or
-            the bias, a non-finite weight, or a cycle (naming the genome).
-    """
-    n_in, n_out = _check_genomes(genomes)
+def _sweep(genomes: Sequence[Genome]) -> tuple[np.ndarray, ...]:
+    """One sweep over the genes into flat arrays: node and edge counts per genome, then
+    node ids, activations (-1 for inputs and the bias), memory types, edge sources,
+    targets, weights and innovations, genome after genome."""
     n_gen = len(genomes)
-    n_fixed = n_in + 1 + n_out
     chain = itertools.chain.from_iterable
-
-    # One sweep over the genes into flat arrays; everything after is numpy.
     node_count = np.fromiter(map(len, (g.nodes for g in genomes)), np.int64, n_gen)
     edge_count = np.fromiter(map(len, (g.edges for g in genomes)), np.int64, n_gen)
     n_all, n_edges = int(node_count.sum()), int(edge_count.sum())
@@ -120,6 +114,70 @@ def build_program(genomes: Sequence[Genome]) -> Program:
     tgt = np.fromiter(map(attrgetter("target"), edges), np.int64, n_edges)
     weight = np.fromiter(map(attrgetter("weight"), edges), np.float64, n_edges)
     innovation = np.fromiter(chain(g.edges for g in genomes), np.int64, n_edges)
+    return node_count, edge_count, node_ids, act, mem, src, tgt, weight, innovation
+
+
+def _sweep_packed(packed: PackedGenomes) -> tuple[np.ndarray, ...]:
+    """:func:`_sweep`'s arrays from packed genomes, with their implied input and bias
+    nodes put back in front of each genome's nodes (where a genome's id order has them)."""
+    fixed = packed.n_inputs + 1
+    own = np.diff(packed.node_offsets)
+    node_count = own + fixed
+    n_all = int(node_count.sum())
+    start = np.zeros(len(packed) + 1, np.int64)
+    np.cumsum(node_count, out=start[1:])
+    local = np.arange(n_all, dtype=np.int64) - np.repeat(start[:-1], node_count)
+    implied = local < fixed
+    node_ids = local.copy()
+    node_ids[~implied] = packed.node_ids
+    act = np.full(n_all, -1, np.int64)
+    act[~implied] = packed.node_props[:, 0]
+    mem = np.zeros(n_all, np.int64)
+    mem[~implied] = packed.node_props[:, 1]
+    edges = packed.edges.astype(np.int64)
+    return (
+        node_count,
+        np.diff(packed.edge_offsets),
+        node_ids,
+        act,
+        mem,
+        edges[:, 0],
+        edges[:, 1],
+        packed.weights,
+        edges[:, 2],
+    )
+
+
+def build_program(genomes: Sequence[Genome] | PackedGenomes) -> Program:
+    """Flatten and check the genomes, order each one topologically, lay out the CSR.
+
+    Args:
+        genomes: the genomes, or the same :func:`~torchagent.parallel.packing.pack`-ed
+            (what a Ray worker receives: the program then comes from the arrays, with no
+            genome objects built, and equals the one of the genomes).
+
+    Raises:
+        ValueError: mismatched sizes, a missing input/bias/output node, a node with an
+            invalid activation or memory type, a dangling edge, an edge into an input or
+            the bias, a non-finite weight, or a cycle (naming the genome).
+    """
+    genome: Callable[[int], Genome]
+    if isinstance(genomes, PackedGenomes):
+        if len(genomes) == 0:
+            raise ValueError("a PopulationNet needs at least one genome")
+        n_in, n_out = genomes.n_inputs, genomes.n_outputs
+        if n_in < 1 or n_out < 1:
+            raise ValueError(f"genomes need n_inputs >= 1 and n_outputs >= 1, got {n_in}, {n_out}")
+        sweep = _sweep_packed(genomes)
+        genome = functools.partial(unpack_one, genomes)
+    else:
+        n_in, n_out = _check_genomes(genomes)
+        sweep = _sweep(genomes)
+        genome = genomes.__getitem__
+    node_count, edge_count, node_ids, act, mem, src, tgt, weight, innovation = sweep
+    n_gen = node_count.size
+    n_fixed = n_in + 1 + n_out
+    n_all = int(node_count.sum())
 
     node_start = np.zeros(n_gen + 1, np.int64)
     np.cumsum(node_count, out=node_start[1:])
@@ -140,7 +198,7 @@ def build_program(genomes: Sequence[Genome]) -> Program:
     short = np.flatnonzero(node_count < n_fixed)
     if bad.any() or short.size:
         g = int(short[0]) if short.size else int(node_genome[np.argmax(bad)])
-        present = set(genomes[g].nodes)
+        present = set(genome(g).nodes)
         missing = next(i for i in range(n_fixed) if i not in present)
         raise ValueError(
             f"genome {g} is missing node {missing}: ids 0..{n_fixed - 1} must be its "
@@ -172,7 +230,7 @@ def build_program(genomes: Sequence[Genome]) -> Program:
             f"non-finite weight {weight[k]}"
         )
 
-    depth = _depths(genomes, computed, src_pos, tgt_pos, node_genome, int(node_count.max()))
+    depth = _depths(genome, computed, src_pos, tgt_pos, node_genome, int(node_count.max()))
 
     # Computed nodes genome by genome, by depth within a genome: a topological order.
     cpos = np.flatnonzero(computed)
@@ -222,7 +280,7 @@ def _locate(
 
 
 def _depths(
-    genomes: Sequence[Genome],
+    genome: Callable[[int], Genome],
     computed: np.ndarray,
     src_pos: np.ndarray,
     tgt_pos: np.ndarray,
@@ -251,7 +309,7 @@ def _depths(
             return depth
         depth[targets] = deepest
     g = int(node_genome[targets[np.argmax(moved)]])
-    cycle = graph.find_cycle(genomes[g].nodes, genomes[g].edge_pairs())
+    cycle = graph.find_cycle(genome(g).nodes, genome(g).edge_pairs())
     path = " -> ".join(str(i) for i in cycle) if cycle else "?"
     raise ValueError(f"genome {g} has a cycle: {path}")
 

@@ -69,6 +69,10 @@ class PackedGenomes:
 def pack(genomes: Sequence[Genome]) -> PackedGenomes:
     """``genomes`` as a :class:`PackedGenomes`.
 
+    Reads each genome's cached :meth:`~torchagent.genome.Genome.structure_key` (the fitness
+    cache has computed it for every genome of a generation by the time it is evaluated or
+    saved), so that a population packs in a few list extensions per genome.
+
     Raises:
         ValueError: no genomes, or genomes of different sizes.
     """
@@ -76,8 +80,8 @@ def pack(genomes: Sequence[Genome]) -> PackedGenomes:
         raise ValueError("no genomes to pack")
     n_in, n_out = genomes[0].n_inputs, genomes[0].n_outputs
     node_ids: list[int] = []
-    node_props: list[tuple[int, int]] = []
-    edge_rows: list[tuple[int, int, int]] = []
+    node_props: list[int] = []
+    edge_rows: list[int] = []
     weights: list[float] = []
     node_offsets = [0]
     edge_offsets = [0]
@@ -87,15 +91,16 @@ def pack(genomes: Sequence[Genome]) -> PackedGenomes:
                 f"genome {i} has {g.n_inputs} inputs and {g.n_outputs} outputs, "
                 f"genome 0 {n_in} and {n_out}: one pack holds one run's genomes"
             )
-        for n in g.nodes.values():
-            if n.activation is not None:  # input and bias nodes have none
-                node_ids.append(n.id)
-                node_props.append((int(n.activation), n.memory))
-        for e in g.edges.values():
-            edge_rows.append((e.source, e.target, e.innovation))
-            weights.append(e.weight)
+        _, _, nodes, edges = g.structure_key()
+        # Nodes are in increasing id order, inputs and the bias (ids 0 .. n_in) first.
+        for nid, activation, memory in nodes[n_in + 1 :]:
+            node_ids.append(nid)
+            node_props += (activation, memory)
+        for innovation, source, target, weight in edges:
+            edge_rows += (source, target, innovation)
+            weights.append(weight)
         node_offsets.append(len(node_ids))
-        edge_offsets.append(len(edge_rows))
+        edge_offsets.append(len(weights))
     return PackedGenomes(
         n_in,
         n_out,
@@ -108,8 +113,20 @@ def pack(genomes: Sequence[Genome]) -> PackedGenomes:
     )
 
 
+_ACTIVATIONS = {int(a): a for a in Activation}
+
+
 def unpack(packed: PackedGenomes) -> list[Genome]:
-    """The genomes of ``packed``, equal to those packed (fitness aside)."""
+    """The genomes of ``packed``, equal to those packed (fitness aside).
+
+    Genes equal in every field are one shared object (genes are immutable): a chunk of
+    children repeats its parents' genes (an Acrobot population of 200 held 2 187 distinct
+    edges of 7 961 and 150 distinct nodes of 4 719), and building each gene once made this
+    about 3x faster. A zero weight is never shared, so -0.0 stays -0.0.
+
+    Raises:
+        ValueError: an activation index that is not an :class:`Activation`.
+    """
     out: list[Genome] = []
     ids, props = packed.node_ids.tolist(), packed.node_props.tolist()
     n_in = packed.n_inputs
@@ -119,17 +136,49 @@ def unpack(packed: PackedGenomes) -> list[Genome]:
     edges = packed.edges.tolist()
     weights = packed.weights.tolist()
     no, eo = packed.node_offsets.tolist(), packed.edge_offsets.tolist()
+    node_genes: dict[tuple[int, int, int], NodeGene] = {}
+    edge_genes: dict[tuple[int, int, int, float], EdgeGene] = {}
     for g in range(len(packed)):
         node_map = dict(fixed)
         for nid, (act, memory) in zip(
             ids[no[g] : no[g + 1]], props[no[g] : no[g + 1]], strict=True
         ):
-            kind: NodeKind = "hidden" if nid >= first_hidden else "output"
-            node_map[nid] = NodeGene(nid, kind, Activation(act), memory)
+            key = (nid, act, memory)
+            node = node_genes.get(key)
+            if node is None:
+                activation = _ACTIVATIONS.get(act)
+                if activation is None:
+                    raise ValueError(f"{act} is not a valid Activation (node {nid})")
+                kind: NodeKind = "hidden" if nid >= first_hidden else "output"
+                node = node_genes[key] = NodeGene(nid, kind, activation, memory)
+            node_map[nid] = node
         edge_map = {}
         for (source, target, innovation), w in zip(
             edges[eo[g] : eo[g + 1]], weights[eo[g] : eo[g + 1]], strict=True
         ):
-            edge_map[innovation] = EdgeGene(source, target, w, innovation)
+            edge_key = (source, target, innovation, w)
+            edge = edge_genes.get(edge_key)
+            if edge is None:
+                edge = EdgeGene(source, target, w, innovation)
+                if w != 0.0:
+                    edge_genes[edge_key] = edge
+            edge_map[innovation] = edge
         out.append(Genome(packed.n_inputs, packed.n_outputs, node_map, edge_map))
     return out
+
+
+def unpack_one(packed: PackedGenomes, g: int) -> Genome:
+    """Genome ``g`` of ``packed`` alone (for an error message that names its genes)."""
+    n0, n1 = int(packed.node_offsets[g]), int(packed.node_offsets[g + 1])
+    e0, e1 = int(packed.edge_offsets[g]), int(packed.edge_offsets[g + 1])
+    one = PackedGenomes(
+        packed.n_inputs,
+        packed.n_outputs,
+        np.array([0, n1 - n0], dtype=np.int64),
+        packed.node_ids[n0:n1],
+        packed.node_props[n0:n1],
+        np.array([0, e1 - e0], dtype=np.int64),
+        packed.edges[e0:e1],
+        packed.weights[e0:e1],
+    )
+    return unpack(one)[0]

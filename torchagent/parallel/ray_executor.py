@@ -54,7 +54,10 @@ class _Worker:
         self.problem = problem
 
     def play(self, packed: PackedGenomes, seeds: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        out = self.problem.play_chunk(unpack(packed), seeds)
+        # A problem that builds its networks from the packed arrays skips making genome
+        # objects (an Acrobot chunk of 200: about 15 ms of the worker's round trip).
+        plays_packed = getattr(self.problem, "plays_packed", False)
+        out = self.problem.play_chunk(packed if plays_packed else unpack(packed), seeds)
         return out.returns, out.steps
 
     def pid(self) -> int:
