@@ -176,6 +176,13 @@ def catalog() -> list[ProblemSpec]:
             "CartPole-v1",
             "CartPole-v1, balance the pole for 500 steps",
             {"population_size": 100, "generations": 30},
+            # 500 validation starts, not 50: the validation score saturates at 500, and the
+            # first genome to reach it stays the champion, so 50 starts let one through that
+            # drops 3 of 500 other starts (seed 0). Chosen on 500 starts of the validation
+            # range that no run validates on (VALIDATION_BASE + 10 000 ..): seeds 0-4,
+            # 500/500 on each with 500 validation starts, 497, 500, 500, 500, 500 with 50;
+            # the run takes about 20 s either way (benchmarks/README.md).
+            {"validation_starts": 500},
         ),
         env_spec(
             "pendulum",
