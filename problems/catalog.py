@@ -91,12 +91,16 @@ def env_spec(
 _PAPER_OVERRIDES: dict[str, dict[str, Any]] = {
     # Full evaluation: with rewards < 0, one lucky first episode decides too much; the
     # champions of full runs do better on unseen starts (benchmarks/README.md). 10 fresh
-    # scenarios a generation: on 100 test starts, seeds 0-4, -76.7 on average, every seed
-    # >= -81 (5 scenarios: -81.9, two seeds below -85), about 2 minutes a run on 2 cores.
+    # scenarios a generation: on 500 starts of a second validation set
+    # (benchmarks/revalidate.py), seeds 0-4, -74.9 on average, every seed >= -78.5 (5
+    # scenarios: -80.0, two seeds below -84); about 2 minutes a run on 2 cores. (First
+    # chosen on the test starts' figures, -76.7 against -81.9: the second validation set,
+    # made since, ranks the five schedules alike.)
     "acrobot": {"progressive": False, "scenarios": 10},
-    # Full evaluation here too: on 100 test starts, seeds 0-4, 93.9, 95.8, 96.9, 95.8, 94.9
-    # (mean 95.4) against 96.9, 96.8, 97.6, 90.8, 0.0 progressive (seed 4 kept the
-    # do-nothing optimum), and about 96 s a run against 238 s: the progressive rounds play
+    # Full evaluation here too: on the second validation set, seeds 0-4, 94.0, 96.5, 95.5,
+    # 96.2, 96.2 (mean 95.7) against 95.0, 97.8, 96.0, 95.2, 0.0 progressive (seed 4 kept
+    # the do-nothing optimum; first chosen on the test starts' figures, which rank them
+    # alike), and about 96 s a run against 238 s: the progressive rounds play
     # few rows each, and the numpy MountainCarContinuous step costs 128 us a call on 50
     # rows against 200 us on 250 (benchmarks/README.md).
     "mountain_car": {"progressive": False},
