@@ -313,6 +313,7 @@ def _history(run_dir: Path) -> list[dict[str, str]]:
 
 
 CARTPOLE = ["run", "cartpole", "--generations", "3", "--pop-size", "50", "--seed", "3", "--quiet"]
+CARTPOLE += ["--set", "validation_starts=50"]  # validated, on fewer starts than the default
 
 
 def test_cli_runs_give_the_same_result_whatever_the_workers(tmp_path: Path, cluster: str) -> None:
