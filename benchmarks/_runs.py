@@ -64,6 +64,7 @@ def run(
     changes: Mapping[str, Any] | None = None,
     *,
     preset: str | None = None,
+    workers: int | None = None,
 ) -> dict[str, Any]:
     """The run's record, from its file when it exists, else run now and written.
 
@@ -74,6 +75,9 @@ def run(
         changes: AgentConfig fields and evaluation settings to change.
         preset: a preset of the problem's (``"long_run"``, ``"paper"``) to start from
             instead of its defaults.
+        workers: play the episodes on this many local Ray workers (None: in process).
+            The run is the same either way (only its wall time differs), so a record is
+            named and reused regardless; it notes the workers it ran with.
     """
     changes = dict(changes or {})
     spec = registry.get(problem)
@@ -86,11 +90,44 @@ def run(
     if path.is_file():
         print(f"{path.name}: recorded with other settings (the defaults changed): run again")
     problem_obj = spec.build(settings)
-    agent = Agent(problem_obj, config, seed=seed)
-    start = time.perf_counter()
-    result = agent.run()
+    executor = None
+    if workers is not None:
+        from torchagent.parallel import RayExecutor
+
+        executor = RayExecutor(workers)
+    try:
+        agent = Agent(problem_obj, config, seed=seed, executor=executor)
+        start = time.perf_counter()
+        result = agent.run()
+        seconds = time.perf_counter() - start
+        record = _record(problem, seed, tag, config, settings, seconds, agent, result)
+        record["workers"] = workers
+        if isinstance(problem_obj, EpisodicProblem):
+            seeds = held_out_seeds(TEST_STARTS, seed)
+            returns = problem_obj.episode_returns(result.champion, seeds)
+            record["test_mean"] = float(np.mean(returns))
+            record["test_std"] = float(np.std(returns))
+            record["training_champion_test_mean"] = float(
+                np.mean(problem_obj.episode_returns(result.training_champion, seeds))
+            )
+    finally:
+        if executor is not None:
+            executor.close()
+    return save(path, record)
+
+
+def _record(
+    problem: str,
+    seed: int,
+    tag: dict[str, Any],
+    config: AgentConfig,
+    settings: Mapping[str, Any],
+    seconds: float,
+    agent: Agent,
+    result: Any,
+) -> dict[str, Any]:
+    """A finished run's record, less its test scores."""
     history = result.history
-    seconds = time.perf_counter() - start
     champion, trained = result.champion, result.training_champion
     assert trained.fitness is not None
     record: dict[str, Any] = {
@@ -113,15 +150,7 @@ def run(
         "champion": champion.to_dict(),
         "training_champion": trained.to_dict(),
     }
-    if isinstance(problem_obj, EpisodicProblem):
-        seeds = held_out_seeds(TEST_STARTS, seed)
-        returns = problem_obj.episode_returns(champion, seeds)
-        record["test_mean"] = float(np.mean(returns))
-        record["test_std"] = float(np.std(returns))
-        record["training_champion_test_mean"] = float(
-            np.mean(problem_obj.episode_returns(trained, seeds))
-        )
-    return save(path, record)
+    return record
 
 
 def record_path(

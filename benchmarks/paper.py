@@ -18,7 +18,9 @@ Eq. 13 (as the paper ran NEAT), its best genome on the same test starts; 5 seeds
 MountainCarContinuous, Acrobot and LunarLander.
 
 Run: ``python benchmarks/paper.py [--problems acrobot ...] [--presets paper default
-neat-python] [--minutes M] [--table-only]``. ``--minutes`` starts no new run after M minutes.
+neat-python] [--minutes M] [--workers N] [--table-only]``. ``--minutes`` starts no new
+run after M minutes; ``--workers N`` plays each run's episodes on N local Ray workers (the
+same run, faster on the Box2D tasks: issue #15).
 """
 
 from __future__ import annotations
@@ -257,6 +259,9 @@ def main() -> None:
         choices=[*SEEDS, "neat-python"],
     )
     parser.add_argument("--minutes", type=float, default=None, help="start no run after this")
+    parser.add_argument(
+        "--workers", type=int, default=None, help="local Ray workers per run (default: none)"
+    )
     parser.add_argument("--table-only", action="store_true", help="rebuild the table, run nothing")
     args = parser.parse_args()
     start = time.perf_counter()
@@ -280,7 +285,7 @@ def main() -> None:
         if preset == "neat-python":
             r = neat_run(problem, seed)
         else:
-            r = run(FOLDER, problem, seed, preset=preset)
+            r = run(FOLDER, problem, seed, preset=preset, workers=args.workers)
         print(
             f"{problem} {preset} seed {seed}: train {r['train_fitness']:.2f} "
             f"test {r.get('test_mean', float('nan')):.2f} {r['seconds']:.0f} s",
