@@ -181,6 +181,27 @@ def _row(name: str, records: list[dict[str, Any]], planned: int) -> str:
     )
 
 
+NOTES: dict[str, str] = {
+    "mountain_car": (
+        "The paper preset reproduces the paper's training fitness. Its episode count is about"
+        " a third of the paper's, and the paper's 22,027 is more than 50 generations of 50"
+        " genomes on 5 scenarios allow (12,500): the paper counts something else, or ran"
+        " other settings (its Table S-II, which we do not have). Eq. 13 here stops a genome"
+        " at the first scenario it falls short on. Tuned to 5 fixed scenarios, the paper"
+        " preset's champions hold less well on the test starts (one seed at 62.5); the"
+        " defaults (every genome on 5 fresh scenarios a generation, the champion chosen on"
+        " 50 validation starts) trade a little training fitness for the held-out score."
+    ),
+    "acrobot": (
+        "The paper preset's training fitness is within one standard deviation of the"
+        " paper's. The paper's 47,346 episodes are close to every genome on every scenario"
+        " (50,000): its progressive thresholds cut few episodes; Eq. 13 here (F*_i the"
+        " previous generation's best, 1.2 F*_i for F*_i <= 0) cuts three quarters."
+    ),
+}
+"""What differs from the paper and why, under each problem's table."""
+
+
 def table(problems: list[str]) -> str:
     lines = [
         "# The paper's Table I beside torchagent's (benchmarks/paper.py)",
@@ -215,6 +236,8 @@ def table(problems: list[str]) -> str:
         for method, reward, episodes in PAPER_ROWS.get(problem, []):
             lines.append(f"| {method} | | {reward} | | | {episodes} | | |")
         lines.append("")
+        if problem in NOTES:
+            lines += [NOTES[problem], ""]
     return "\n".join(lines)
 
 
