@@ -5,11 +5,12 @@ Format 4 (written since issue #15) stores the population's genomes as a few flat
 their fitness): ``torch.save`` visits every Python object it pickles through a Python
 callback, and the genome format's dicts (format 2: some 100 000 small objects) made a save
 of a population of 200 take 0.13 s, every generation; format 3's one JSON string of those
-dicts 0.08 s (building the dicts and encoding them); format 4 about 0.01 s. Formats 1 to 3
-load as before.
+dicts 0.08 s (building the dicts and encoding them); format 4 about 0.03 s, the file
+written and synced included. Formats 1 to 3 load as before.
 
-The file is a ``torch.save`` of dicts, lists, strings and numbers only (genomes in the
-DESIGN.md genome format, the RNG as its bit-generator state), loaded back with
+The file is a ``torch.save`` of dicts, lists, strings, numbers and tensors only (the packed
+population; the champion, seed and validated genomes in the DESIGN.md genome format; the
+RNG as its bit-generator state), loaded back with
 ``weights_only=True`` so a checkpoint can never run code. It is written atomically (temp
 file in the same folder, then ``os.replace``), so a crash mid-save leaves the previous
 checkpoint intact, and carries a format version checked on load.
