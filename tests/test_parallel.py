@@ -39,6 +39,7 @@ from torchagent.parallel import (  # noqa: E402
     InProcess,
     RayExecutor,
     chunk_bounds,
+    chunk_indices,
     pack,
     unpack,
 )
@@ -149,6 +150,16 @@ def test_packing_refuses_mixed_or_no_genomes() -> None:
 )
 def test_chunk_bounds(n: int, chunks: int, expected: list[tuple[int, int]]) -> None:
     assert chunk_bounds(n, chunks) == expected
+
+
+def test_chunk_indices_deal_every_index_once_round_robin() -> None:
+    assert chunk_indices(7, 3) == [[0, 3, 6], [1, 4], [2, 5]]
+    assert chunk_indices(2, 4) == [[0], [1]] and chunk_indices(0, 2) == []
+    parts = chunk_indices(200, 6)
+    assert sorted(j for p in parts for j in p) == list(range(200))
+    assert max(map(len, parts)) - min(map(len, parts)) <= 1
+    with pytest.raises(ValueError, match="chunks >= 1"):
+        chunk_indices(5, 0)
 
 
 def test_chunk_bounds_refuses_bad_counts() -> None:
@@ -450,8 +461,8 @@ def test_an_error_in_a_worker_names_the_problem_and_keeps_the_checkpoint(
         registry.unregister("acrobot_raises")
     assert code == 2
     assert re.search(
-        r"problem .Acrobot-v1.: chunk \d+ of \d+ \(genomes \d+ to \d+ of \d+, "
-        r"seeds \[\d+, \d+\]\) failed in a Ray worker",
+        r"problem .Acrobot-v1.: chunk \d+ of \d+ \(genomes \d+, \d+, \.\.\. of \d+: every "
+        r"\d+th from \d+, \d+ genomes; seeds \[\d+, \d+\]\) failed in a Ray worker",
         err,
     ), err
     assert "FloatingPointError: the simulator blew up" in err

@@ -10,7 +10,13 @@ The results never depend on where the chunks were played, nor on how many worker
 them: every random draw stays in the driver.
 """
 
-from torchagent.parallel.executor import Executor, InProcess, Playable, chunk_bounds
+from torchagent.parallel.executor import (
+    Executor,
+    InProcess,
+    Playable,
+    chunk_bounds,
+    chunk_indices,
+)
 from torchagent.parallel.packing import PackedGenomes, pack, unpack
 from torchagent.parallel.ray_executor import RayExecutor, WorkerError
 
@@ -22,6 +28,7 @@ __all__ = [
     "RayExecutor",
     "WorkerError",
     "chunk_bounds",
+    "chunk_indices",
     "pack",
     "unpack",
 ]

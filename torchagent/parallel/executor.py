@@ -81,3 +81,20 @@ def chunk_bounds(n: int, chunks: int) -> list[tuple[int, int]]:
         bounds.append((start, stop))
         start = stop
     return bounds
+
+
+def chunk_indices(n: int, chunks: int) -> list[list[int]]:
+    """``range(n)`` dealt round-robin into at most ``chunks`` non-empty parts: part ``i``
+    holds ``i, i + k, i + 2k, ...`` (``k`` parts). What the Ray executor sends: a
+    population is ordered niche by niche, elites first, so contiguous parts can differ in
+    cost all the time (BipedalWalker's episodes last from tens of steps to 1 600; one of
+    two workers was idle a quarter of a run, measured), while dealt parts mix every
+    niche's genomes alike.
+
+    Raises:
+        ValueError: ``n < 0`` or ``chunks < 1``.
+    """
+    if n < 0 or chunks < 1:
+        raise ValueError(f"need n >= 0 and chunks >= 1, got n={n}, chunks={chunks}")
+    k = min(n, chunks)
+    return [list(range(i, n, k)) for i in range(k)]

@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from torchagent.parallel.executor import Playable, chunk_bounds
+from torchagent.parallel.executor import Playable, chunk_indices
 from torchagent.parallel.packing import PackedGenomes, pack, unpack
 
 if TYPE_CHECKING:
@@ -260,18 +260,18 @@ class RayExecutor:
         n, e = len(genomes), len(seeds)
         if n == 0:
             return Rollout(np.zeros(0), np.zeros(0, dtype=np.int64))
-        bounds = chunk_bounds(n, len(self._actors) * self.chunks_per_worker)
+        parts = chunk_indices(n, len(self._actors) * self.chunks_per_worker)
         seed_list = [int(s) for s in seeds]
-        results: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(bounds)
+        results: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(parts)
         free = list(range(len(self._actors)))
         pending: dict[Any, tuple[int, int]] = {}
         todo = 0
         try:
-            while todo < len(bounds) or pending:
-                while free and todo < len(bounds):
+            while todo < len(parts) or pending:
+                while free and todo < len(parts):
                     w = free.pop(0)
-                    a, b = bounds[todo]
-                    ref = self._actors[w].play.remote(pack(genomes[a:b]), seed_list)
+                    chunk = [genomes[j] for j in parts[todo]]
+                    ref = self._actors[w].play.remote(pack(chunk), seed_list)
                     pending[ref] = (todo, w)
                     todo += 1
                 done, _ = ray.wait(list(pending), num_returns=1)
@@ -280,23 +280,29 @@ class RayExecutor:
                     try:
                         results[i] = ray.get(ref)
                     except (ray.exceptions.RayTaskError, ray.exceptions.RayActorError) as err:
-                        a, b = bounds[i]
+                        k = len(parts)
                         cause = getattr(err, "cause", None) or err
                         raise WorkerError(
                             f"problem {getattr(problem, 'name', problem)!r}: chunk {i} of "
-                            f"{len(bounds)} (genomes {a} to {b - 1} of {n}, seeds "
-                            f"{seed_list}) failed in a Ray worker: "
-                            f"{type(cause).__name__}: {cause}"
+                            f"{k} (genomes {i}, {i + k}, ... of {n}: every {k}th from {i}, "
+                            f"{len(parts[i])} genomes; seeds {seed_list}) failed in a Ray "
+                            f"worker: {type(cause).__name__}: {cause}"
                         ) from err
                     free.append(w)
         finally:
             for ref in pending:
                 ray.cancel(ref)
-        returns = np.concatenate([r[0] for r in results if r is not None])
-        steps = np.concatenate([r[1] for r in results if r is not None])
-        if returns.shape != (n * e,):
-            raise WorkerError(
-                f"problem {getattr(problem, 'name', problem)!r}: the workers returned "
-                f"{returns.shape[0]} rows for {n} genomes x {e} seeds"
-            )
+        returns: np.ndarray = np.empty((n, e))
+        steps: np.ndarray = np.empty((n, e), dtype=np.int64)
+        for idx, result in zip(parts, results, strict=True):
+            assert result is not None
+            r, st = result
+            if r.shape != (len(idx) * e,) or st.shape != r.shape:
+                raise WorkerError(
+                    f"problem {getattr(problem, 'name', problem)!r}: a worker returned "
+                    f"{r.shape[0]} rows for {len(idx)} genomes x {e} seeds"
+                )
+            returns[idx] = r.reshape(len(idx), e)
+            steps[idx] = st.reshape(len(idx), e)
+        returns, steps = returns.reshape(-1), steps.reshape(-1)
         return Rollout(returns, steps)
