@@ -104,6 +104,9 @@ _PAPER_OVERRIDES: dict[str, dict[str, Any]] = {
     # few rows each, and the numpy MountainCarContinuous step costs 128 us a call on 50
     # rows against 200 us on 250 (benchmarks/README.md).
     "mountain_car": {"progressive": False},
+    # 20 validation starts: 3 genomes a generation on 50 starts of up to 1 600 steps were a
+    # quarter of a generation's cost (see _BUDGET_OVERRIDES).
+    "bipedal_walker": {"validation_starts": 20},
     # Raw observations: LunarLander's bounds (+-10 for the velocities, +-2 pi for the
     # angle) are far wider than its values, so scaling them to [-1, 1] shrinks most
     # inputs to ~0.1 (benchmarks/README.md has the figures).
@@ -121,6 +124,17 @@ _CONFIG_OVERRIDES: dict[str, dict[str, Any]] = {
     # whose action is exactly 0, return 0) in all six variants tried (benchmarks/README.md,
     # "The controllers over long runs"). ``--preset long_run`` runs the library's.
     "mountain_car": dict(PRE_LONG_RUN),
+}
+# Where a paper benchmark's default budget differs from the paper's population and
+# generations (kept by ``--preset long_run``), and why.
+_BUDGET_OVERRIDES: dict[str, dict[str, Any]] = {
+    # Sized to issue #12's 60 minutes on 2 cores (2 Ray workers), from a measured run, not
+    # tuned: at the paper's 200 genomes (5 progressive fresh scenarios, 50 validation
+    # starts) a generation took about 3 minutes (8 in 24), so 50 would take 2.5 hours.
+    # Half the population and 30 generations with 20 validation starts (below) cost about
+    # 90 s a generation early on, leaving room for the longer episodes of walkers that
+    # walk.
+    "bipedal_walker": {"population_size": 100, "generations": 30},
 }
 # Where a paper benchmark's default network differs from the library's (kept by
 # ``--preset long_run``, which only puts back the library's controllers), and why.
@@ -143,18 +157,19 @@ def _paper_specs() -> list[ProblemSpec]:
         kwargs = f" {b.env_kwargs}" if b.env_kwargs else ""
         description = f"{b.env_id}{kwargs}: {b.description}"
         settings = _PAPER_OVERRIDES.get(b.name, {})
+        budget = {**config, **_BUDGET_OVERRIDES.get(b.name, {})}
         spec = env_spec(
             b.name,
             b.env_id,
             description,
-            {**config, **_NETWORK_OVERRIDES.get(b.name, {}), **_CONFIG_OVERRIDES.get(b.name, {})},
+            {**budget, **_NETWORK_OVERRIDES.get(b.name, {}), **_CONFIG_OVERRIDES.get(b.name, {})},
             settings,
             b.env_kwargs,
         )
         # The paper preset starts from the paper's population and generations only, the
-        # long_run preset from those and the network's override (not from a controller
-        # override of the defaults).
-        long_run = {**config, **_NETWORK_OVERRIDES.get(b.name, {})}
+        # long_run preset from the default budget and the network's override (not from a
+        # controller override of the defaults).
+        long_run = {**budget, **_NETWORK_OVERRIDES.get(b.name, {})}
         specs.append(dataclasses.replace(spec, long_run_config=long_run, paper_config=config))
     return specs
 
