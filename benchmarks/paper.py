@@ -198,6 +198,13 @@ NOTES: dict[str, str] = {
         " (50,000): its progressive thresholds cut few episodes; Eq. 13 here (F*_i the"
         " previous generation's best, 1.2 F*_i for F*_i <= 0) cuts three quarters."
     ),
+    "bipedal_walker": (
+        "The default preset runs 100 genomes for 30 generations (20 validation starts) to fit"
+        " issue #12's 60 minutes on 2 cores with 2 Ray workers: the paper's 200 x 50 took"
+        " about 3 minutes a generation here. Its champions stand and shuffle (the return of"
+        " a walker that does not fall and barely moves is a few points) and have not learnt"
+        " to walk in that budget, below the paper's 4.5 and NEAT's 6.75."
+    ),
 }
 """What differs from the paper and why, under each problem's table."""
 
