@@ -201,9 +201,9 @@ NOTES: dict[str, str] = {
     "bipedal_walker": (
         "The default preset runs 100 genomes for 30 generations (20 validation starts) to fit"
         " issue #12's 60 minutes on 2 cores with 2 Ray workers: the paper's 200 x 50 took"
-        " about 3 minutes a generation here. Its champions stand and shuffle (the return of"
-        " a walker that does not fall and barely moves is a few points) and have not learnt"
-        " to walk in that budget, below the paper's 4.5 and NEAT's 6.75."
+        " about 3 minutes a generation here. A return of about 2 means a walker that does"
+        " not fall (a fall costs 100) and gains little ground: in that budget it has not"
+        " learnt to walk, below the paper's 4.5 and NEAT's 6.75."
     ),
 }
 """What differs from the paper and why, under each problem's table."""
