@@ -198,6 +198,17 @@ NOTES: dict[str, str] = {
         " (50,000): its progressive thresholds cut few episodes; Eq. 13 here (F*_i the"
         " previous generation's best, 1.2 F*_i for F*_i <= 0) cuts three quarters."
     ),
+    "lunar_lander": (
+        "The paper preset (observations scaled to [-1, 1] by their bounds, memory nodes, 5"
+        " fixed progressive scenarios) falls far short of the paper's training fitness. Its"
+        " episodes are under a third of the paper's 43,339 (close to every genome on every"
+        " scenario, 50,000): Eq. 13 here stops most genomes after their first scenario (my"
+        " reading, not measured: a lander's first return is mostly far below the previous"
+        " best's, so the paper's thresholds must have been laxer). The default's raw"
+        " observations (the bounds are far wider than the values, so scaling shrinks most"
+        " inputs to about 0.1), no memory nodes, fresh scenarios and validation are what"
+        " reach 200 on some seeds."
+    ),
     "bipedal_walker": (
         "The default preset runs 100 genomes for 30 generations (20 validation starts) to fit"
         " issue #12's 60 minutes on 2 cores with 2 Ray workers: the paper's 200 x 50 took"
