@@ -38,7 +38,6 @@ from torchagent.genome import EdgeGene, Genome  # noqa: E402
 from torchagent.parallel import (  # noqa: E402
     InProcess,
     RayExecutor,
-    chunk_bounds,
     chunk_indices,
     pack,
     unpack,
@@ -138,20 +137,6 @@ def test_packing_refuses_mixed_or_no_genomes() -> None:
         pack([])
 
 
-@pytest.mark.parametrize(
-    ("n", "chunks", "expected"),
-    [
-        (10, 3, [(0, 4), (4, 7), (7, 10)]),
-        (2, 5, [(0, 1), (1, 2)]),
-        (6, 6, [(0, 1), (1, 2), (2, 3), (3, 4), (4, 5), (5, 6)]),
-        (0, 4, []),
-        (7, 1, [(0, 7)]),
-    ],
-)
-def test_chunk_bounds(n: int, chunks: int, expected: list[tuple[int, int]]) -> None:
-    assert chunk_bounds(n, chunks) == expected
-
-
 def test_chunk_indices_deal_every_index_once_round_robin() -> None:
     assert chunk_indices(7, 3) == [[0, 3, 6], [1, 4], [2, 5]]
     assert chunk_indices(2, 4) == [[0], [1]] and chunk_indices(0, 2) == []
@@ -160,11 +145,6 @@ def test_chunk_indices_deal_every_index_once_round_robin() -> None:
     assert max(map(len, parts)) - min(map(len, parts)) <= 1
     with pytest.raises(ValueError, match="chunks >= 1"):
         chunk_indices(5, 0)
-
-
-def test_chunk_bounds_refuses_bad_counts() -> None:
-    with pytest.raises(ValueError, match="chunks >= 1"):
-        chunk_bounds(5, 0)
 
 
 @pytest.mark.parametrize(
@@ -178,9 +158,11 @@ def test_a_chunked_play_equals_one_play(problem: str) -> None:
     assert isinstance(built, EpisodicProblem)
     seeds = [3, 17, 99]
     whole = built.play_chunk(genomes, seeds)
-    parts = [built.play_chunk(genomes[a:b], seeds) for a, b in chunk_bounds(len(genomes), 4)]
-    np.testing.assert_array_equal(np.concatenate([p.returns for p in parts]), whole.returns)
-    np.testing.assert_array_equal(np.concatenate([p.steps for p in parts]), whole.steps)
+    e = len(seeds)
+    for idx in chunk_indices(len(genomes), 4):  # the parts the Ray executor sends
+        part = built.play_chunk([genomes[j] for j in idx], seeds)
+        np.testing.assert_array_equal(part.returns, whole.returns.reshape(-1, e)[idx].ravel())
+        np.testing.assert_array_equal(part.steps, whole.steps.reshape(-1, e)[idx].ravel())
 
 
 def test_a_problem_that_cannot_be_split_is_refused_by_name() -> None:

@@ -5,8 +5,9 @@ Format 4 (written since issue #15) stores the population's genomes as a few flat
 their fitness): ``torch.save`` visits every Python object it pickles through a Python
 callback, and the genome format's dicts (format 2: some 100 000 small objects) made a save
 of a population of 200 take 0.13 s, every generation; format 3's one JSON string of those
-dicts 0.08 s (building the dicts and encoding them); format 4 about 0.03 s, the file
-written and synced included. Formats 1 to 3 load as before.
+dicts 0.08 s (building the dicts and encoding them); format 4 0.01 s on idle cores,
+0.03 s with another job running, the file written and synced included. Formats 1 to 3
+load as before.
 
 The file is a ``torch.save`` of dicts, lists, strings, numbers and tensors only (the packed
 population; the champion, seed and validated genomes in the DESIGN.md genome format; the
@@ -39,18 +40,18 @@ _FORMAT_3 = "torchagent.checkpoint/3"
 _FORMAT_2 = "torchagent.checkpoint/2"
 """The format of :func:`state_to_data` (the genomes a list of dicts), and of the files
 written before format 3."""
-_PACKED = {
+_ARRAYS = {
     "node_offsets": torch.int64,
     "node_ids": torch.int32,
     "node_props": torch.uint8,
     "edge_offsets": torch.int64,
     "edges": torch.int32,
     "weights": torch.float64,
-    "fitness": torch.float64,
-    "scored": torch.bool,
 }
-"""Format 4's genome tensors and their dtypes: the :class:`PackedGenomes` arrays, each
-genome's fitness and whether it has one (``fitness`` is NaN where it has none)."""
+"""The :class:`PackedGenomes` arrays in format 4, with their dtypes."""
+_PACKED = {**_ARRAYS, "fitness": torch.float64, "scored": torch.bool}
+"""Format 4's genome tensors: the packed arrays, each genome's fitness and whether it has
+one (``fitness`` is NaN where it has none)."""
 _FORMAT_1 = "torchagent.checkpoint/1"
 """torchagent 0.1's format. The seed genome, the problem's settings, the new-evaluated count,
 the timings and D_0's size reference were not run state yet, and its config predates the
@@ -115,25 +116,26 @@ _PLAIN_FIELDS = (
 
 def state_to_data(state: EvolutionState) -> dict[str, Any]:
     """The state as plain data (no class instances)."""
-    data: dict[str, Any] = {"format": _FORMAT_2, "config": state.config.to_dict()}
+    genomes = [g.to_dict() for g in state.genomes]
+    return {"format": _FORMAT_2, **_all_but_population(state), "genomes": genomes}
+
+
+def _all_but_population(state: EvolutionState) -> dict[str, Any]:
+    """Every field but the population's genomes (which formats 2 and 4 store apart), as
+    plain data: the config, the plain fields, the champion, seed and validated genomes
+    (genome-format dicts), the innovation registry and the RNG."""
+    data: dict[str, Any] = {"config": state.config.to_dict()}
     for name in _PLAIN_FIELDS:
         data[name] = getattr(state, name)
-    data["genomes"] = [g.to_dict() for g in state.genomes]
-    data.update(_genome_fields(state))
+    for name, g in (
+        ("champion", state.champion),
+        ("seed_genome", state.seed_genome),
+        ("validated", state.validated),
+    ):
+        data[name] = None if g is None else g.to_dict()
+    data["registry"] = state.registry.to_state()
+    data["rng"] = state.rng.bit_generator.state
     return data
-
-
-def _genome_fields(state: EvolutionState) -> dict[str, Any]:
-    """The champion, seed and validated genomes (genome-format dicts), the innovation
-    registry and the RNG, as plain data."""
-    return {
-        name: None if g is None else g.to_dict()
-        for name, g in (
-            ("champion", state.champion),
-            ("seed_genome", state.seed_genome),
-            ("validated", state.validated),
-        )
-    } | {"registry": state.registry.to_state(), "rng": state.rng.bit_generator.state}
 
 
 def state_from_data(data: Any) -> EvolutionState:
@@ -199,17 +201,14 @@ def _pack_genomes(genomes: list[Genome]) -> dict[str, Any]:
         return {"count": 0}
     packed = pack(genomes)
     fitness = [math.nan if g.fitness is None else g.fitness for g in genomes]
-    field: dict[str, Any] = {
+    return {
         "count": len(genomes),
         "n_inputs": packed.n_inputs,
         "n_outputs": packed.n_outputs,
+        **{name: torch.from_numpy(getattr(packed, name)) for name in _ARRAYS},
         "fitness": torch.tensor(fitness, dtype=torch.float64),
         "scored": torch.tensor([g.fitness is not None for g in genomes], dtype=torch.bool),
     }
-    for name in _PACKED:
-        if name not in field:
-            field[name] = torch.from_numpy(getattr(packed, name))
-    return field
 
 
 def _unpack_genomes(field: Any) -> list[Genome]:
@@ -251,7 +250,7 @@ def _unpack_genomes(field: Any) -> list[Genome]:
     for name, shape in shapes.items():
         if arrays[name].shape != shape:
             raise ValueError(f"{bad} ({name} has shape {arrays[name].shape}, not {shape})")
-    packed = PackedGenomes(n_in, n_out, *(arrays[n] for n in list(_PACKED)[:6]))
+    packed = PackedGenomes(n_in, n_out, **{name: arrays[name] for name in _ARRAYS})
     try:
         genomes = unpack(packed)
     except ValueError as err:  # an unknown activation
@@ -264,7 +263,7 @@ def _unpack_genomes(field: Any) -> list[Genome]:
         try:
             if len(g.edges) != eo[i + 1] - eo[i]:
                 raise ValueError("two edges share an innovation number")
-            if len(g.nodes) != g.first_hidden_id - n_out + no[i + 1] - no[i]:
+            if len(g.nodes) != n_in + 1 + no[i + 1] - no[i]:  # inputs and bias implied
                 raise ValueError("two nodes share an id")
             g.validate()
         except ValueError as err:
@@ -275,11 +274,11 @@ def _unpack_genomes(field: Any) -> list[Genome]:
 
 def save_checkpoint(state: EvolutionState, path: str | os.PathLike[str]) -> Path:
     """Write the state atomically (format 4); returns the path."""
-    data: dict[str, Any] = {"format": FORMAT, "config": state.config.to_dict()}
-    for name in _PLAIN_FIELDS:
-        data[name] = getattr(state, name)
-    data["genomes"] = _pack_genomes(state.genomes)
-    data.update(_genome_fields(state))
+    data = {
+        "format": FORMAT,
+        **_all_but_population(state),
+        "genomes": _pack_genomes(state.genomes),
+    }
     return atomic_write(Path(path), lambda fh: torch.save(data, fh))
 
 

@@ -14,7 +14,6 @@ from torchagent.parallel.executor import (
     Executor,
     InProcess,
     Playable,
-    chunk_bounds,
     chunk_indices,
 )
 from torchagent.parallel.packing import PackedGenomes, pack, unpack
@@ -27,7 +26,6 @@ __all__ = [
     "Playable",
     "RayExecutor",
     "WorkerError",
-    "chunk_bounds",
     "chunk_indices",
     "pack",
     "unpack",

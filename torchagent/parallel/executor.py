@@ -61,28 +61,6 @@ class InProcess:
         return "InProcess()"
 
 
-def chunk_bounds(n: int, chunks: int) -> list[tuple[int, int]]:
-    """``range(n)`` cut into at most ``chunks`` contiguous, non-empty parts whose sizes
-    differ by at most one, as ``(start, stop)`` pairs in order.
-
-    Raises:
-        ValueError: ``n < 0`` or ``chunks < 1``.
-    """
-    if n < 0 or chunks < 1:
-        raise ValueError(f"need n >= 0 and chunks >= 1, got n={n}, chunks={chunks}")
-    k = min(n, chunks)
-    if k == 0:
-        return []
-    size, extra = divmod(n, k)
-    bounds = []
-    start = 0
-    for i in range(k):
-        stop = start + size + (1 if i < extra else 0)
-        bounds.append((start, stop))
-        start = stop
-    return bounds
-
-
 def chunk_indices(n: int, chunks: int) -> list[list[int]]:
     """``range(n)`` dealt round-robin into at most ``chunks`` non-empty parts: part ``i``
     holds ``i, i + k, i + 2k, ...`` (``k`` parts). What the Ray executor sends: a
