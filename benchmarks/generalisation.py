@@ -14,7 +14,7 @@ change, its records no longer match and a plain run makes them again, while
 were made with.
 
 Run: ``python benchmarks/generalisation.py acrobot [--seeds 0 1 2 3 4] [--variants a b]
-[--table-only]``.
+[--workers N] [--table-only]``.
 """
 
 from __future__ import annotations
@@ -46,6 +46,7 @@ VARIANTS: dict[str, tuple[str | None, dict[str, Any]]] = {
         None,
         {"schedule": "fresh", "scenarios": 10, "validation_starts": 50, "population_size": 100},
     ),
+    "generations=100": (None, {"generations": 100}),
     "long_run fixed+val": ("long_run", {"schedule": "fixed", "validation_starts": 50}),
     "long_run fresh+val": ("long_run", {"schedule": "fresh", "validation_starts": 50}),
 }
@@ -57,6 +58,9 @@ def main() -> None:
     parser.add_argument("problem")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument(
+        "--workers", type=int, default=None, help="play on N local Ray workers (same runs)"
+    )
     parser.add_argument(
         "--table-only",
         action="store_true",
@@ -74,7 +78,14 @@ def main() -> None:
                     continue
                 r = json.loads(path.read_text())
             else:
-                r = run("generalisation", args.problem, seed, changes, preset=preset)
+                r = run(
+                    "generalisation",
+                    args.problem,
+                    seed,
+                    changes,
+                    preset=preset,
+                    workers=args.workers,
+                )
             print(
                 f"{args.problem} {name} seed {seed}: train {r['train_fitness']:.1f} "
                 f"test {r['test_mean']:.1f} (training champion "
