@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> None:
     for seed in args.seeds:
         for arm, (folder, changes, preset) in ARMS.items():
             record = run(folder, "acrobot", seed, changes, preset=preset)
-            rows[arm].append({**judge(record), "seconds": record["seconds"]})
+            rows[arm].append(judge(record))
             print(f"seed {seed} {arm}: {rows[arm][-1]}", flush=True)
     lines = [
         "# Issue #11 at the issue's evaluation (benchmarks/fixed_scenarios.py)",
