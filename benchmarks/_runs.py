@@ -9,6 +9,13 @@ changed since) is stale, and is run again. The test score is the champion's mean
 100 test starts (``torchagent.evaluation.seeds.held_out_seeds(100, seed)``: starts no run trains
 or validates on), for the run's champion (the validated one, where the run validates) and
 for its training champion.
+
+A run too long for one working session (BipedalWalker's paper preset: hours here) can be
+paused: with ``pause_after`` the run stops at the first generation boundary past that many
+seconds and leaves its checkpoint and the part of its record made so far under
+``benchmarks/results/<folder>/partial/`` (committed with the results), and the next call
+goes on from there: the run is the same as an unpaused one (``Agent.resume``), its wall time
+is the sum of its pieces, and the record says how many pieces it took.
 """
 
 from __future__ import annotations
@@ -66,7 +73,24 @@ def run(
     preset: str | None = None,
     workers: int | None = None,
 ) -> dict[str, Any]:
-    """The run's record, from its file when it exists, else run now and written.
+    """The run's record (:func:`run_or_pause` run to the end)."""
+    record = run_or_pause(folder, problem, seed, changes, preset=preset, workers=workers)
+    assert record is not None
+    return record
+
+
+def run_or_pause(
+    folder: str,
+    problem: str,
+    seed: int,
+    changes: Mapping[str, Any] | None = None,
+    *,
+    preset: str | None = None,
+    workers: int | None = None,
+    pause_after: float | None = None,
+) -> dict[str, Any] | None:
+    """The run's record, from its file when it exists, else run now and written; None
+    when the run was paused (``pause_after``).
 
     Args:
         folder: the results folder under ``benchmarks/results``.
@@ -78,6 +102,8 @@ def run(
         workers: play the episodes on this many local Ray workers (None: in process).
             The run is the same either way (only its wall time differs), so a record is
             named and reused regardless; it notes the workers it ran with.
+        pause_after: seconds after which the run pauses at a generation boundary
+            (see the module's docstring); None: run to the end.
     """
     changes = dict(changes or {})
     spec = registry.get(problem)
@@ -95,25 +121,60 @@ def run(
         from torchagent.parallel import RayExecutor
 
         executor = RayExecutor(workers)
+    ckpt, part = partial_paths(path)
+    done = _partial(part, config, settings)
     try:
-        agent = Agent(problem_obj, config, seed=seed, executor=executor)
+        if done is not None and ckpt.is_file():
+            agent = Agent.resume(ckpt, problem_obj, executor=executor)
+            print(f"{path.name}: going on from generation {agent.state.generation}", flush=True)
+        else:
+            done = {"seconds": 0.0, "pieces": 0, "history": [], "workers": []}
+            agent = Agent(problem_obj, config, seed=seed, executor=executor)
         start = time.perf_counter()
-        result = agent.run()
-        seconds = time.perf_counter() - start
-        record = _record(problem, seed, tag, config, settings, seconds, agent, result)
-        record["workers"] = workers
+        history: list[dict[str, float]] = list(done["history"])
+        while agent.state.generation < config.generations:
+            history.append({k: _plain(v) for k, v in agent.step().items() if k in CURVES})
+            elapsed = time.perf_counter() - start
+            late = pause_after is not None and elapsed > pause_after
+            if late and agent.state.generation < config.generations:
+                agent.save(ckpt)
+                done.update(
+                    seconds=done["seconds"] + elapsed,
+                    pieces=done["pieces"] + 1,
+                    history=history,
+                    workers=[*done["workers"], workers],
+                    config=config.to_dict(),
+                    settings=dict(settings),
+                )
+                save(part, done)
+                print(
+                    f"{path.name}: paused after generation {agent.state.generation} of "
+                    f"{config.generations} ({done['seconds']:.0f} s so far)",
+                    flush=True,
+                )
+                return None
+        seconds = done["seconds"] + time.perf_counter() - start
+        champion = agent.state.run_champion
+        assert champion is not None
+        record = _record(problem, seed, tag, config, settings, seconds, agent, history)
+        record["workers"] = workers if not done["workers"] else [*done["workers"], workers]
+        record["pieces"] = done["pieces"] + 1
+        trained = agent.state.champion or champion
         if isinstance(problem_obj, EpisodicProblem):
             seeds = held_out_seeds(TEST_STARTS, seed)
-            returns = problem_obj.episode_returns(result.champion, seeds)
+            returns = problem_obj.episode_returns(champion, seeds)
             record["test_mean"] = float(np.mean(returns))
             record["test_std"] = float(np.std(returns))
             record["training_champion_test_mean"] = float(
-                np.mean(problem_obj.episode_returns(result.training_champion, seeds))
+                np.mean(problem_obj.episode_returns(trained, seeds))
             )
     finally:
         if executor is not None:
             executor.close()
-    return save(path, record)
+    saved = save(path, record)
+    ckpt.unlink(missing_ok=True)
+    part.unlink(missing_ok=True)
+    return saved
 
 
 def _record(
@@ -124,12 +185,12 @@ def _record(
     settings: Mapping[str, Any],
     seconds: float,
     agent: Agent,
-    result: Any,
+    history: list[dict[str, float]],
 ) -> dict[str, Any]:
     """A finished run's record, less its test scores."""
-    history = result.history
-    champion, trained = result.champion, result.training_champion
-    assert trained.fitness is not None
+    champion = agent.state.run_champion
+    trained = agent.state.champion or champion
+    assert champion is not None and trained is not None and trained.fitness is not None
     record: dict[str, Any] = {
         "problem": problem,
         "seed": seed,
@@ -151,6 +212,23 @@ def _record(
         "training_champion": trained.to_dict(),
     }
     return record
+
+
+def partial_paths(path: Path) -> tuple[Path, Path]:
+    """A paused run's checkpoint and partial record, beside its record's folder."""
+    return path.parent / "partial" / f"{path.stem}.ckpt", path.parent / "partial" / path.name
+
+
+def _partial(path: Path, config: AgentConfig, settings: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The partial record at ``path`` if a run paused there with this config and these
+    settings; a stale one (the defaults changed since) is None, and the run starts anew."""
+    if not path.is_file():
+        return None
+    done = dict(json.loads(path.read_text()))
+    if done.get("config") == config.to_dict() and done.get("settings") == dict(settings):
+        return done
+    print(f"{path.name}: paused with other settings (the defaults changed): start again")
+    return None
 
 
 def record_path(

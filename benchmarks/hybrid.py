@@ -8,7 +8,9 @@ For each problem and seed, three runs of the same wall-time budget on this machi
   (``MlpPolicy``), trained until the budget is spent; its deterministic policy.
 - ``hybrid``: evolution for ``--evolve-share`` of the budget, then the champion fine-tuned
   for the rest: by gradient through the differentiable env where the task has one
-  (Pendulum-v1: ``torchagent finetune``'s gradient defaults), else by PPO with the genome as
+  (Pendulum-v1: the champion widened by two sigmoid layers of 32 that leave what it computes
+  unchanged, :func:`torchagent.finetune.widen`, then ``torchagent finetune``'s gradient
+  defaults), else by PPO with the genome as
   the actor (:func:`torchagent.finetune.finetune_ppo`, RL Zoo's LunarLander settings).
 
 Every run is scored on the same 100 test starts (``held_out_seeds(100, 0)``: no run trains
@@ -52,6 +54,8 @@ BUDGETS = {"pendulum": 600.0, "lunar_lander": 1800.0}
 """Seconds per run: the issue's budgets (Pendulum 10 minutes, LunarLander 30)."""
 TARGETS = {"pendulum": -200.0, "lunar_lander": 200.0}
 METHODS = ("evolution", "ppo", "hybrid")
+WIDEN = (32, 32)
+"""The sigmoid layers the gradient's hybrid adds beside the champion (:func:`widen`)."""
 LUNAR_PPO = {  # RL Zoo's PPO hyperparameters for LunarLander-v3 (n_envs 16)
     "n_steps": 1024,
     "batch_size": 256,  # RL Zoo: 64; 256 makes the genome actor's updates 3x cheaper here
@@ -161,7 +165,7 @@ def run_ppo(name: str, seed: int, budget: float) -> dict[str, Any]:
 
 
 def run_hybrid(name: str, seed: int, budget: float, share: float) -> dict[str, Any]:
-    from torchagent.finetune import finetune_control
+    from torchagent.finetune import finetune_control, widen
 
     t0 = time.monotonic()
     curve: list[tuple[float, float]] = []
@@ -180,7 +184,7 @@ def run_hybrid(name: str, seed: int, budget: float, share: float) -> dict[str, A
         method = "gradient"
         rng = np.random.default_rng(seed)
         result = finetune_control(
-            champion,
+            widen(champion, WIDEN, generator=rng),
             problem.differentiable_env(64),
             seeds=training_seeds(rng, 64),
             horizon=problem.max_steps or 1000,
@@ -223,6 +227,7 @@ def run_hybrid(name: str, seed: int, budget: float, share: float) -> dict[str, A
         "generations": generations,
         "finetune": method,
         "finetune_best_step": result.best_step,
+        "widen": list(WIDEN) if method == "gradient" else [],
         "evolved_test": _test(problem, champion).tolist(),
         "curve": curve,
         "test": returns.tolist(),
@@ -299,7 +304,10 @@ def main() -> None:
     parser.add_argument("--problems", nargs="+", default=["pendulum"], choices=sorted(BUDGETS))
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
-    parser.add_argument("--evolve-share", type=float, default=0.5)
+    # A quarter: on Pendulum's validation starts (seed 0, 60 s of evolution then the
+    # gradient) evolution's champion moves little after its first minute while the widened
+    # champion's gradient kept improving for 4 minutes.
+    parser.add_argument("--evolve-share", type=float, default=0.25)
     parser.add_argument("--table-only", action="store_true")
     args = parser.parse_args()
     torch.set_num_threads(1)

@@ -18,9 +18,12 @@ Eq. 13 (as the paper ran NEAT), its best genome on the same test starts; 5 seeds
 MountainCarContinuous, Acrobot and LunarLander.
 
 Run: ``python benchmarks/paper.py [--problems acrobot ...] [--presets paper default
-neat-python] [--minutes M] [--workers N] [--table-only]``. ``--minutes`` starts no new
-run after M minutes; ``--workers N`` plays each run's episodes on N local Ray workers (the
-same run, faster on the Box2D tasks: issue #15).
+neat-python] [--minutes M] [--pause-after M] [--workers N] [--table-only]``. ``--minutes``
+starts no new run after M minutes; ``--pause-after M`` pauses a run still going after M
+minutes at its next generation boundary, its checkpoint under ``results/table1/partial/``
+(commit it), and the next call goes on from there (``_runs.run_or_pause``: BipedalWalker's
+paper preset takes longer than a working session); ``--workers N`` plays each run's
+episodes on N local Ray workers (the same run, faster on the Box2D tasks: issue #15).
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _runs import RESULTS, mean_std, run, save  # noqa: E402
+from _runs import RESULTS, mean_std, run_or_pause, save  # noqa: E402
 from _runs import recorded as recorded_run  # noqa: E402
 
 NEAT_SEEDS = {"mountain_car": 5, "acrobot": 5, "lunar_lander": 5}
@@ -234,6 +237,7 @@ def table(problems: list[str]) -> str:
         "",
     ]
     for problem in problems:
+        paused: list[str] = []
         lines += [
             f"## {problem}",
             "",
@@ -247,6 +251,7 @@ def table(problems: list[str]) -> str:
             if not planned:
                 continue
             lines.append(_row(f"torchagent, {preset} preset", records, planned))
+            paused += _paused(problem, preset)
         if problem in NEAT_SEEDS:
             found = (neat_recorded(problem, s) for s in range(NEAT_SEEDS[problem]))
             done = [r for r in found if r is not None]
@@ -255,9 +260,32 @@ def table(problems: list[str]) -> str:
         for method, reward, episodes in PAPER_ROWS.get(problem, []):
             lines.append(f"| {method} | | {reward} | | | {episodes} | | |")
         lines.append("")
+        if paused:
+            lines += [" ".join(paused), ""]
         if problem in NOTES:
             lines += [NOTES[problem], ""]
     return "\n".join(lines)
+
+
+def _paused(problem: str, preset: str) -> list[str]:
+    """A sentence per run of ``problem`` under ``preset`` paused part way (``--pause-after``)."""
+    import json
+
+    from _runs import expected, partial_paths, record_path
+
+    config, settings = expected(problem, {}, preset)
+    out = []
+    for seed in range(SEEDS[preset].get(problem, 0)):
+        part = partial_paths(record_path(FOLDER, problem, seed, preset=preset))[1]
+        if part.is_file():
+            done = json.loads(part.read_text())
+            if done.get("config") == config.to_dict() and done.get("settings") == settings:
+                out.append(
+                    f"In progress ({preset} preset): seed {seed}, {len(done['history'])} of"
+                    f" {config.generations} generations in {done['seconds']:.0f} s"
+                    f" ({done['pieces']} piece{'s' if done['pieces'] > 1 else ''} so far)."
+                )
+    return out
 
 
 def curves(problems: list[str], path: Path) -> None:
@@ -302,6 +330,12 @@ def main() -> None:
     )
     parser.add_argument("--minutes", type=float, default=None, help="start no run after this")
     parser.add_argument(
+        "--pause-after",
+        type=float,
+        default=None,
+        help="minutes after which a run in progress pauses (resumed by the next call)",
+    )
+    parser.add_argument(
         "--workers", type=int, default=None, help="local Ray workers per run (default: none)"
     )
     parser.add_argument("--table-only", action="store_true", help="rebuild the table, run nothing")
@@ -327,7 +361,15 @@ def main() -> None:
         if preset == "neat-python":
             r = neat_run(problem, seed)
         else:
-            r = run(FOLDER, problem, seed, preset=preset, workers=args.workers)
+            left = None
+            if args.pause_after is not None:
+                left = max(0.0, 60 * args.pause_after - (time.perf_counter() - start))
+            got = run_or_pause(
+                FOLDER, problem, seed, preset=preset, workers=args.workers, pause_after=left
+            )
+            if got is None:  # paused: no later run starts either
+                break
+            r = got
         print(
             f"{problem} {preset} seed {seed}: train {r['train_fitness']:.2f} "
             f"test {r.get('test_mean', float('nan')):.2f} {r['seconds']:.0f} s",

@@ -317,6 +317,26 @@ def test_finetune_writes_a_new_run_that_eval_export_and_plot_read(
     assert resume.returncode == 2 and "fine-tuning run" in resume.stderr
 
 
+def test_finetune_widens_the_champion_as_asked(pendulum_run: Path, tmp_path: Path) -> None:
+    source = Genome.load(pendulum_run / "champion.json")
+    runs = {}
+    for widen in ("4x3", "none"):
+        new = tmp_path / widen
+        out = cli(
+            "finetune", pendulum_run, "--steps", "2", "--starts", "2", "--widen", widen,
+            "--run-dir", new, "--quiet",
+        )  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        assert f'widen = "{widen}"' in (new / "config.toml").read_text()
+        runs[widen] = Genome.load(new / "champion.json")
+    # Kept weights may be the start's, but the topology is always the widened one.
+    assert len(runs["4x3"].nodes) == len(source.nodes) + 4 + 3 + source.n_outputs
+    assert runs["none"].structure_key() == source.structure_key()
+    bad = cli("finetune", pendulum_run, "--widen", "4x0", "--run-dir", tmp_path / "bad")
+    assert bad.returncode == 2 and "--widen: layer sizes" in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1 and not (tmp_path / "bad").exists()
+
+
 def test_finetune_with_ppo_on_a_discrete_task(tmp_path: Path) -> None:
     src = tmp_path / "cp"
     out = cli(

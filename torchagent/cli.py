@@ -764,9 +764,18 @@ def _export_policy(
 FINETUNE_DEFAULTS: dict[str, dict[str, Any]] = {
     # Short windows with a critic's bootstrap (finetune_control's long-horizon mode), fresh
     # training starts every round, the weights kept by the validation score.
-    "gradient": {"steps": 400, "lr": 0.01, "starts": 64, "window": 25, "critic": "64x64"},
-    # SB3's PPO defaults but for the critic's warm-up; 8 envs.
-    "ppo": {"steps": 200_000, "lr": 3e-4, "starts": 8, "critic_warmup": 10_000},
+    # The champion widened by two sigmoid layers of 32 first (torchagent.finetune.widen):
+    # evolved champions alone do not move under the gradient (benchmarks/README.md).
+    "gradient": {
+        "steps": 2000,
+        "lr": 0.01,
+        "starts": 64,
+        "window": 25,
+        "critic": "64x64",
+        "widen": "32x32",
+    },
+    # SB3's PPO defaults but for the critic's warm-up; 8 envs; the champion as it is.
+    "ppo": {"steps": 200_000, "lr": 3e-4, "starts": 8, "critic_warmup": 10_000, "widen": "none"},
 }
 
 
@@ -779,6 +788,7 @@ def cmd_finetune(args: argparse.Namespace) -> None:
     from torchagent.evaluation import EpisodicProblem
     from torchagent.evaluation.seeds import training_seeds
     from torchagent.finetune.run import FinetuneLog
+    from torchagent.finetune.widen import parse_sizes, widen
 
     source: Path = args.run_dir
     run, _, champion = _load_run(source)
@@ -802,6 +812,11 @@ def cmd_finetune(args: argparse.Namespace) -> None:
         raise CLIError(f"--lr must be > 0, got {lr}")
     if args.seconds is not None and not args.seconds > 0:
         raise CLIError(f"--seconds must be > 0, got {args.seconds}")
+    widen_text = defaults["widen"] if args.widen is None else args.widen
+    try:
+        widen_sizes = parse_sizes(widen_text)
+    except ValueError as err:
+        raise CLIError(f"--widen: {err}") from None
     target: Path = args.new_dir or source.with_name(f"{source.name}-{method}")
     if target.resolve() == source.resolve():
         raise CLIError(f"--run-dir {target} is the source run; choose a new directory")
@@ -817,6 +832,7 @@ def cmd_finetune(args: argparse.Namespace) -> None:
         "starts": starts,
         "seed": args.seed,
         "validation_starts": problem.validation_starts,
+        "widen": "x".join(map(str, widen_sizes)) or "none",
     }
     settings.update({k: v for k, v in defaults.items() if k not in settings})
     if args.seconds is not None:
@@ -840,6 +856,8 @@ def cmd_finetune(args: argparse.Namespace) -> None:
         return float(problem.validate([genome]).fitness[0])
 
     print(f"fine-tuning {source}/champion.json by {method} into {target}", flush=True)
+    if widen_sizes:  # the fine-tuning's own generator: the same seed, the same layers
+        champion = widen(champion, widen_sizes, generator=np.random.default_rng([args.seed, 1]))
     try:
         if method == "gradient":
             from torchagent.finetune import finetune_control
@@ -1075,7 +1093,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="where to write (default RUN_DIR-METHOD; never the source run)",
     )
     ft.add_argument(
-        "--steps", type=int, help="updates (gradient, default 400) or env steps (ppo, 200000)"
+        "--steps", type=int, help="updates (gradient, default 2000) or env steps (ppo, 200000)"
+    )
+    ft.add_argument(
+        "--widen",
+        metavar="SIZES",
+        help="sigmoid layers added beside the champion before tuning, leaving what it computes "
+        "unchanged, such as 32x32, or none (default: 32x32 for gradient, none for ppo)",
     )
     ft.add_argument("--seconds", type=float, help="a wall-time budget")
     ft.add_argument("--lr", type=float, help="learning rate (gradient 0.01, ppo 3e-4)")

@@ -5,16 +5,20 @@
   (:func:`finetune_control`).
 - :mod:`torchagent.finetune.ppo`: PPO (stable-baselines3, the ``finetune`` extra) with the
   genome's network as the actor, on any Gymnasium env (:func:`finetune_ppo`).
+- :mod:`torchagent.finetune.widen`: sigmoid layers added beside an evolved genome without
+  changing what it computes (:func:`widen`), the capacity the gradient needs on Pendulum.
 
 Every function returns a :class:`FinetuneResult` whose genome has the tuned weights and the
-same topology, so it exports, plays in the batched evaluator and seeds further evolution.
+topology it was given, so it exports, plays in the batched evaluator and seeds further
+evolution.
 """
 
 from typing import Any
 
 from torchagent.finetune.gradient import FinetuneResult, finetune_control, finetune_supervised
+from torchagent.finetune.widen import widen
 
-__all__ = ["FinetuneResult", "finetune_control", "finetune_ppo", "finetune_supervised"]
+__all__ = ["FinetuneResult", "finetune_control", "finetune_ppo", "finetune_supervised", "widen"]
 
 
 def __getattr__(name: str) -> Any:
