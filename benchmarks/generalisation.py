@@ -47,6 +47,7 @@ VARIANTS: dict[str, tuple[str | None, dict[str, Any]]] = {
         {"schedule": "fresh", "scenarios": 10, "validation_starts": 50, "population_size": 100},
     ),
     "generations=100": (None, {"generations": 100}),
+    "generations=75": (None, {"generations": 75}),
     "long_run fixed+val": ("long_run", {"schedule": "fixed", "validation_starts": 50}),
     "long_run fresh+val": ("long_run", {"schedule": "fresh", "validation_starts": 50}),
 }
