@@ -33,7 +33,7 @@ from torchagent.config import DEFAULTS, LEGACY, AgentConfig
 from torchagent.evaluation import EpisodicProblem
 from torchagent.evaluation.seeds import held_out_seeds
 from torchagent.evolution import Agent
-from torchagent.genome import atomic_write_text
+from torchagent.genome import Genome, atomic_write_text
 
 RESULTS = Path(__file__).resolve().parent / "results"
 CURVES = (
@@ -123,6 +123,8 @@ def run_or_pause(
         executor = RayExecutor(workers)
     ckpt, part = partial_paths(path)
     done = _partial(part, config, settings)
+    if done is None and part.is_file():
+        print(f"{part.name}: paused with other settings (the defaults changed): start again")
     try:
         if done is not None and ckpt.is_file():
             agent = Agent.resume(ckpt, problem_obj, executor=executor)
@@ -154,12 +156,10 @@ def run_or_pause(
                 )
                 return None
         seconds = done["seconds"] + time.perf_counter() - start
-        champion = agent.state.run_champion
-        assert champion is not None
         record = _record(problem, seed, tag, config, settings, seconds, agent, history)
         record["workers"] = workers if not done["workers"] else [*done["workers"], workers]
         record["pieces"] = done["pieces"] + 1
-        trained = agent.state.champion or champion
+        champion, trained = _champions(agent)
         if isinstance(problem_obj, EpisodicProblem):
             seeds = held_out_seeds(TEST_STARTS, seed)
             returns = problem_obj.episode_returns(champion, seeds)
@@ -188,9 +188,8 @@ def _record(
     history: list[dict[str, float]],
 ) -> dict[str, Any]:
     """A finished run's record, less its test scores."""
-    champion = agent.state.run_champion
-    trained = agent.state.champion or champion
-    assert champion is not None and trained is not None and trained.fitness is not None
+    champion, trained = _champions(agent)
+    assert trained.fitness is not None
     record: dict[str, Any] = {
         "problem": problem,
         "seed": seed,
@@ -214,6 +213,14 @@ def _record(
     return record
 
 
+def _champions(agent: Agent) -> tuple[Genome, Genome]:
+    """A finished run's champion (the validated one, where it validates) and its training
+    champion."""
+    champion = agent.state.run_champion
+    assert champion is not None
+    return champion, agent.state.champion or champion
+
+
 def partial_paths(path: Path) -> tuple[Path, Path]:
     """A paused run's checkpoint and partial record, beside its record's folder."""
     return path.parent / "partial" / f"{path.stem}.ckpt", path.parent / "partial" / path.name
@@ -227,8 +234,22 @@ def _partial(path: Path, config: AgentConfig, settings: Mapping[str, Any]) -> di
     done = dict(json.loads(path.read_text()))
     if done.get("config") == config.to_dict() and done.get("settings") == dict(settings):
         return done
-    print(f"{path.name}: paused with other settings (the defaults changed): start again")
     return None
+
+
+def paused(
+    folder: str,
+    problem: str,
+    seed: int,
+    changes: Mapping[str, Any] | None = None,
+    *,
+    preset: str | None = None,
+) -> dict[str, Any] | None:
+    """The partial record of the run if it paused with today's settings (nothing is run)."""
+    changes = dict(changes or {})
+    config, settings = expected(problem, changes, preset)
+    part = partial_paths(record_path(folder, problem, seed, changes, preset))[1]
+    return _partial(part, config, settings)
 
 
 def record_path(

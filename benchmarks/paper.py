@@ -38,7 +38,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _runs import RESULTS, mean_std, run_or_pause, save  # noqa: E402
+from _runs import RESULTS, mean_std, paused, run_or_pause, save  # noqa: E402
 from _runs import recorded as recorded_run  # noqa: E402
 
 NEAT_SEEDS = {"mountain_car": 5, "acrobot": 5, "lunar_lander": 5}
@@ -269,22 +269,16 @@ def table(problems: list[str]) -> str:
 
 def _paused(problem: str, preset: str) -> list[str]:
     """A sentence per run of ``problem`` under ``preset`` paused part way (``--pause-after``)."""
-    import json
-
-    from _runs import expected, partial_paths, record_path
-
-    config, settings = expected(problem, {}, preset)
     out = []
     for seed in range(SEEDS[preset].get(problem, 0)):
-        part = partial_paths(record_path(FOLDER, problem, seed, preset=preset))[1]
-        if part.is_file():
-            done = json.loads(part.read_text())
-            if done.get("config") == config.to_dict() and done.get("settings") == settings:
-                out.append(
-                    f"In progress ({preset} preset): seed {seed}, {len(done['history'])} of"
-                    f" {config.generations} generations in {done['seconds']:.0f} s"
-                    f" ({done['pieces']} piece{'s' if done['pieces'] > 1 else ''} so far)."
-                )
+        done = paused(FOLDER, problem, seed, preset=preset)
+        if done is not None:
+            planned = done["config"]["generations"]
+            out.append(
+                f"In progress ({preset} preset): seed {seed}, {len(done['history'])} of"
+                f" {planned} generations in {done['seconds']:.0f} s"
+                f" ({done['pieces']} piece{'s' if done['pieces'] > 1 else ''} so far)."
+            )
     return out
 
 

@@ -13,7 +13,7 @@ from torchagent import registry
 from torchagent.evaluation.seeds import held_out_seeds
 from torchagent.finetune import widen
 from torchagent.finetune.widen import parse_sizes
-from torchagent.genome import Activation, Genome
+from torchagent.genome import Activation, Genome, NodeGene
 from torchagent.innovation import InnovationRegistry
 from torchagent.mutation import MutationRates, mutate
 from torchagent.nn import compile_genome
@@ -39,7 +39,7 @@ def test_the_widened_genome_computes_exactly_what_it_did(pool: list[Genome]) -> 
         wide = widen(g, (5, 4), generator=np.random.default_rng(0))
         memories += any(g.nodes[o].memory for o in g.output_ids)
         # Every step, memory history included. Not bit for bit: the module sums each depth
-        # by one matrix product, whose rounding moves with the layout (1e-16 here).
+        # by one matrix product, whose rounding moves with the layout (up to 9e-16 here).
         torch.testing.assert_close(_play(wide, obs), _play(g, obs), rtol=0, atol=1e-14)
     assert memories >= 2  # outputs with memory are bridged too
 
@@ -66,9 +66,9 @@ def test_the_new_structure(pool: list[Genome]) -> None:
         assert (wide.nodes[o].activation, wide.nodes[o].memory) == (Activation.RAMP, 0)
         into = {e.source: e.weight for e in wide.edges.values() if e.target == o}
         bridge = [s for s, w in into.items() if s in new and w == 1.0]
-        assert len(bridge) == 1 and wide.nodes[bridge[0]] == type(g.nodes[o])(
-            bridge[0], "hidden", g.nodes[o].activation, g.nodes[o].memory
-        )
+        old = g.nodes[o]
+        assert len(bridge) == 1
+        assert wide.nodes[bridge[0]] == NodeGene(bridge[0], "hidden", old.activation, old.memory)
         assert sum(1 for s in into if s in new) == 1 + 4  # the bridge and the last layer
         assert into[wide.bias_id] == 0.0
     sigmoid = [n for n in new if wide.nodes[n].activation == Activation.SIGMOID]

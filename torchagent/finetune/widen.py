@@ -11,8 +11,8 @@ beside what it evolved:
   node ``h``, and becomes a ramp without memory fed by ``h -> o`` of weight 1. Eq. 1's
   activations all map into [0, 1], where the ramp is the identity, so ``o`` outputs what
   it did (``1.0 * h + 0.0 * ...`` is ``h`` in floating point: bit for bit in the batched
-  evaluator, whose sums run edge by edge; to the rounding of one matrix product, 1e-16, in
-  a compiled GenomeModule, whose per-depth products change with the layout);
+  evaluator, whose sums run edge by edge; to the rounding of the matrix products, up to
+  9e-16 measured, in a compiled GenomeModule, whose per-depth products follow the layout);
 - a stack of sigmoid layers without memory (``sizes``) reads the inputs and the bias, and
   its last layer feeds every output with weight 0; a gradient step gives those weights a
   value, and the layers below them a gradient, at once.
