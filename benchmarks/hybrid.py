@@ -6,12 +6,14 @@ For each problem and seed, three runs of the same wall-time budget on this machi
   the budget is spent; the run's champion (the best validated genome).
 - ``ppo``: stable-baselines3's PPO with its own defaults and its own MLP policy
   (``MlpPolicy``), trained until the budget is spent; its deterministic policy.
-- ``hybrid``: evolution for ``--evolve-share`` of the budget, then the champion fine-tuned
+- ``hybrid``: evolution for a share of the budget (Pendulum-v1: a quarter; LunarLander-v3:
+  the defaults' 50 generations, on ``--workers`` Ray workers), then the champion fine-tuned
   for the rest: by gradient through the differentiable env where the task has one
   (Pendulum-v1: the champion widened by two sigmoid layers of 32 that leave what it computes
   unchanged, :func:`torchagent.finetune.widen`, then ``torchagent finetune``'s gradient
-  defaults), else by PPO with the genome as
-  the actor (:func:`torchagent.finetune.finetune_ppo`, RL Zoo's LunarLander settings).
+  defaults), else by PPO with the widened genome as the actor
+  (:func:`torchagent.finetune.finetune_ppo`, RL Zoo's LunarLander settings, the new layers
+  feeding the outputs' own activations, logits 30 times the outputs).
 
 Every run is scored on the same 100 test starts (``held_out_seeds(100, 0)``: no run trains
 or validates on them) and logs its validation score against wall time for the picture.
@@ -20,6 +22,7 @@ the table grows across sessions); ``results/hybrid.md`` and ``results/hybrid.png
 rebuilt from whatever records exist.
 
     python benchmarks/hybrid.py --problems pendulum --seeds 0 1 2
+    python benchmarks/hybrid.py --problems lunar_lander --methods hybrid --workers 2
     python benchmarks/hybrid.py --table-only
 """
 
@@ -53,6 +56,16 @@ FOLDER = RESULTS / "hybrid"
 BUDGETS = {"pendulum": 600.0, "lunar_lander": 1800.0}
 """Seconds per run: the issue's budgets (Pendulum 10 minutes, LunarLander 30)."""
 TARGETS = {"pendulum": -200.0, "lunar_lander": 200.0}
+EVOLVE_SHARE = {"pendulum": 0.25, "lunar_lander": 0.6}
+"""The hybrid's evolution share of the budget. Pendulum: a quarter (on its validation
+starts, seed 0, 60 s of evolution then the gradient, evolution's champion moved little
+after its first minute while the widened champion's gradient kept improving for 4
+minutes). LunarLander: a cap on its generations below."""
+EVOLVE_GENERATIONS: dict[str, int | None] = {"pendulum": None, "lunar_lander": 50}
+"""LunarLander's hybrid evolves ``torchagent run lunar_lander``'s run (50 generations,
+about 8 to 14 minutes on 2 Ray workers here), then PPO takes what is left of the 30
+minutes: a time share would stretch Eq. 7's schedule by the pace of the first
+generations, whose landers crash in a few steps where later ones hover for hundreds."""
 METHODS = ("evolution", "ppo", "hybrid")
 WIDEN = (32, 32)
 """The sigmoid layers the gradient's hybrid adds beside the champion (:func:`widen`)."""
@@ -64,6 +77,11 @@ LUNAR_PPO = {  # RL Zoo's PPO hyperparameters for LunarLander-v3 (n_envs 16)
     "n_epochs": 4,
     "ent_coef": 0.01,
 }
+LUNAR_TEMPERATURE = 30.0
+"""The logits' initial factor (``exp(s) y``, the outputs ``y`` in [0, 1]). On 12 starts
+the Table I champions of seeds 1 and 2 (deterministic: 5.3 and 217.6) return -112.4 and
+49.6 as softmax policies with a factor of 10, -13.2 and 195.5 with 30, 23.3 and 216.4 with
+100: with 10, PPO begins from a far worse policy than the one evolution found."""
 
 
 def _problem(name: str) -> EpisodicProblem:
@@ -78,31 +96,58 @@ def _test(problem: EpisodicProblem, genome: Genome) -> np.ndarray:
 
 
 def _evolve(
-    name: str, seed: int, seconds: float, curve: list[tuple[float, float]], t0: float
+    name: str,
+    seed: int,
+    seconds: float,
+    curve: list[tuple[float, float]],
+    t0: float,
+    *,
+    generations: int | None = None,
+    workers: int | None = None,
 ) -> tuple[Genome, int]:
-    """The defaults' evolution until ``seconds`` have passed; its champion, generations.
-    The planned length (Eq. 7's t_max) is set from the pace of the first three
-    generations, so that the diversity schedule spans the budget."""
+    """The defaults' evolution; its champion and the generations it ran.
+
+    ``generations`` None: generation after generation until ``seconds`` have passed, the
+    planned length (Eq. 7's t_max) set from the pace of the first three generations so that
+    the diversity schedule spans the budget. ``generations`` N: the defaults' run of N
+    generations (``torchagent run PROBLEM --generations N``), stopped early only if
+    ``seconds`` pass first. ``workers``: play the episodes on that many local Ray workers
+    (the same run, only faster)."""
     spec = registry.get(name)
     config = AgentConfig.from_dict(dict(spec.config))
-    agent = Agent(_problem(name), config, seed=seed)
-    start = time.monotonic()
-    while time.monotonic() - start < seconds:
-        stats = agent.step()
-        curve.append((time.monotonic() - t0, float(stats.get("validation/champion", math.nan))))
-        if agent.state.generation == 3:
-            pace = (time.monotonic() - start) / 3
-            planned = max(4, int(seconds / pace))
-            agent.state.config = dataclasses.replace(config, generations=planned)
+    if generations is not None:
+        config = dataclasses.replace(config, generations=generations)
+    executor = None
+    if workers is not None:
+        from torchagent.parallel import RayExecutor
+
+        executor = RayExecutor(workers)
+    try:
+        agent = Agent(_problem(name), config, seed=seed, executor=executor)
+        start = time.monotonic()
+        while time.monotonic() - start < seconds:
+            if generations is not None and agent.state.generation >= generations:
+                break
+            stats = agent.step()
+            curve.append((time.monotonic() - t0, float(stats.get("validation/champion", math.nan))))
+            if generations is None and agent.state.generation == 3:
+                pace = (time.monotonic() - start) / 3
+                planned = max(4, int(seconds / pace))
+                agent.state.config = dataclasses.replace(config, generations=planned)
+    finally:
+        if executor is not None:
+            executor.close()
     champion = agent.state.run_champion
     assert champion is not None
     return champion, agent.state.generation
 
 
-def run_evolution(name: str, seed: int, budget: float) -> dict[str, Any]:
+def run_evolution(
+    name: str, seed: int, budget: float, workers: int | None = None
+) -> dict[str, Any]:
     t0 = time.monotonic()
     curve: list[tuple[float, float]] = []
-    champion, generations = _evolve(name, seed, budget, curve, t0)
+    champion, generations = _evolve(name, seed, budget, curve, t0, workers=workers)
     returns = _test(_problem(name), champion)
     return {
         "seconds": time.monotonic() - t0,
@@ -164,12 +209,24 @@ def run_ppo(name: str, seed: int, budget: float) -> dict[str, Any]:
     }
 
 
-def run_hybrid(name: str, seed: int, budget: float, share: float) -> dict[str, Any]:
+def run_hybrid(
+    name: str,
+    seed: int,
+    budget: float,
+    share: float,
+    *,
+    generations: int | None = None,
+    workers: int | None = None,
+) -> dict[str, Any]:
+    """Evolution for ``share`` of the budget (or its first ``generations``, at most that
+    share), then the champion fine-tuned for the rest."""
     from torchagent.finetune import finetune_control, widen
 
     t0 = time.monotonic()
     curve: list[tuple[float, float]] = []
-    champion, generations = _evolve(name, seed, budget * share, curve, t0)
+    champion, generations = _evolve(
+        name, seed, budget * share, curve, t0, generations=generations, workers=workers
+    )
     problem = _problem(name)
     left = budget - (time.monotonic() - t0)
 
@@ -205,8 +262,9 @@ def run_hybrid(name: str, seed: int, budget: float, share: float) -> dict[str, A
         from torchagent.finetune.ppo import finetune_ppo
 
         method = "ppo"
+        rng = np.random.default_rng(seed)
         result = finetune_ppo(
-            champion,
+            widen(champion, WIDEN, generator=rng, bridge=False),
             problem.name,
             timesteps=10**8,
             n_envs=16,
@@ -216,7 +274,8 @@ def run_hybrid(name: str, seed: int, budget: float, share: float) -> dict[str, A
             score_every=65_536,
             seconds=left,
             ppo=LUNAR_PPO,
-            critic_warmup=32_768,
+            logit_temperature=LUNAR_TEMPERATURE,
+            critic_warmup=65_536,
             eval_dtype=problem.dtype,
             eval_backend=problem.backend,
             on_score=log,
@@ -227,7 +286,8 @@ def run_hybrid(name: str, seed: int, budget: float, share: float) -> dict[str, A
         "generations": generations,
         "finetune": method,
         "finetune_best_step": result.best_step,
-        "widen": list(WIDEN) if method == "gradient" else [],
+        "widen": list(WIDEN),
+        "widen_bridge": method == "gradient",
         "evolved_test": _test(problem, champion).tolist(),
         "curve": curve,
         "test": returns.tolist(),
@@ -304,10 +364,21 @@ def main() -> None:
     parser.add_argument("--problems", nargs="+", default=["pendulum"], choices=sorted(BUDGETS))
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
-    # A quarter: on Pendulum's validation starts (seed 0, 60 s of evolution then the
-    # gradient) evolution's champion moves little after its first minute while the widened
-    # champion's gradient kept improving for 4 minutes.
-    parser.add_argument("--evolve-share", type=float, default=0.25)
+    parser.add_argument(
+        "--evolve-share",
+        type=float,
+        help="the hybrid's share of the budget for evolution (default: the problem's, "
+        "EVOLVE_SHARE)",
+    )
+    parser.add_argument(
+        "--evolve-generations",
+        type=int,
+        help="the hybrid evolves the defaults' run of N generations, at most its share of "
+        "the budget (default: the problem's, EVOLVE_GENERATIONS)",
+    )
+    parser.add_argument(
+        "--workers", type=int, help="evolution plays on N local Ray workers (the same runs)"
+    )
     parser.add_argument("--table-only", action="store_true")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -322,12 +393,19 @@ def main() -> None:
                     print(f"{name} {method} seed {seed}: {budget:.0f} s", flush=True)
                     load = os.getloadavg()[0]  # other work on the machine skews equal time
                     if method == "evolution":
-                        rec = run_evolution(name, seed, budget)
+                        rec = run_evolution(name, seed, budget, workers=args.workers)
                     elif method == "ppo":
                         rec = run_ppo(name, seed, budget)
                     else:
-                        rec = run_hybrid(name, seed, budget, args.evolve_share)
-                        rec["evolve_share"] = args.evolve_share
+                        share = args.evolve_share or EVOLVE_SHARE[name]
+                        gens = args.evolve_generations or EVOLVE_GENERATIONS[name]
+                        rec = run_hybrid(
+                            name, seed, budget, share, generations=gens, workers=args.workers
+                        )
+                        rec["evolve_share"] = share
+                        rec["evolve_generations"] = gens
+                    if method != "ppo":
+                        rec["workers"] = args.workers
                     rec.update({"problem": name, "method": method, "seed": seed, "budget": budget})
                     rec["load_average"] = [load, os.getloadavg()[0]]
                     save(path, rec)

@@ -350,6 +350,17 @@ def test_finetune_with_ppo_on_a_discrete_task(tmp_path: Path) -> None:
     assert "by ppo" in out.stdout
     assert 'method = "ppo"' in (new / "config.toml").read_text()
     assert cli("eval", new, "--episodes", "2").returncode == 0
+    # Widened for PPO: the outputs keep their own activations, fed by the new layers.
+    wide = tmp_path / "cp-wide"
+    out = cli(
+        "finetune", src, "--steps", "256", "--starts", "2", "--widen", "3x2",
+        "--run-dir", wide, "--quiet",
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert "widen_bridge = false" in (wide / "config.toml").read_text()
+    source, tuned = Genome.load(src / "champion.json"), Genome.load(wide / "champion.json")
+    assert len(tuned.nodes) == len(source.nodes) + 3 + 2
+    assert all(tuned.nodes[o] == source.nodes[o] for o in source.output_ids)
     grad = cli("finetune", src, "--method", "gradient", "--run-dir", tmp_path / "g")
     assert grad.returncode == 2 and "no differentiable env" in grad.stderr
     assert not (tmp_path / "g").exists()

@@ -32,24 +32,26 @@ def _play(genome: Genome, obs: np.ndarray) -> torch.Tensor:
         return torch.stack([module(torch.as_tensor(o)) for o in obs])
 
 
-def test_the_widened_genome_computes_exactly_what_it_did(pool: list[Genome]) -> None:
+@pytest.mark.parametrize("bridge", [True, False])
+def test_the_widened_genome_computes_exactly_what_it_did(pool: list[Genome], bridge: bool) -> None:
     obs = np.random.default_rng(2).normal(scale=3.0, size=(30, 6, 3))
     memories = 0
     for g in pool:
-        wide = widen(g, (5, 4), generator=np.random.default_rng(0))
+        wide = widen(g, (5, 4), generator=np.random.default_rng(0), bridge=bridge)
         memories += any(g.nodes[o].memory for o in g.output_ids)
         # Every step, memory history included. Not bit for bit: the module sums each depth
         # by one matrix product, whose rounding moves with the layout (up to 9e-16 here).
         torch.testing.assert_close(_play(wide, obs), _play(g, obs), rtol=0, atol=1e-14)
-    assert memories >= 2  # outputs with memory are bridged too
+    assert memories >= 2  # outputs with memory are bridged (or fed) too
 
 
-def test_the_batched_evaluator_plays_the_widened_genome_as_the_champion() -> None:
+@pytest.mark.parametrize("bridge", [True, False])
+def test_the_batched_evaluator_plays_the_widened_genome_as_the_champion(bridge: bool) -> None:
     problem = registry.get("pendulum").build({})
     genomes, _ = evolved_genomes(np.random.default_rng(4), 3, n_in=3, n_out=1)
     starts = held_out_seeds(6, 0)
     for g in genomes:
-        wide = widen(g, generator=np.random.default_rng(1))
+        wide = widen(g, generator=np.random.default_rng(1), bridge=bridge)
         np.testing.assert_array_equal(
             problem.episode_returns(wide, starts), problem.episode_returns(g, starts)
         )
@@ -78,6 +80,23 @@ def test_the_new_structure(pool: list[Genome]) -> None:
     # The same generator state, the same layers; another seed, other weights.
     assert widen(g, (5, 4), generator=np.random.default_rng(0)) == wide
     assert widen(g, (5, 4), generator=np.random.default_rng(1)) != wide
+
+
+def test_without_a_bridge_the_outputs_keep_their_activation(pool: list[Genome]) -> None:
+    g = pool[3]
+    wide = widen(g, (5, 4), generator=np.random.default_rng(0), bridge=False)
+    new = set(wide.nodes) - set(g.nodes)
+    assert len(new) == 5 + 4
+    assert all(wide.nodes[n].activation == Activation.SIGMOID for n in new)
+    for o in wide.output_ids:
+        assert wide.nodes[o] == g.nodes[o]
+        old = {e.innovation: e for e in g.edges.values() if e.target == o}
+        into = [e for e in wide.edges.values() if e.target == o]
+        assert {e.innovation: e for e in into if e.innovation in old} == old
+        added = [e for e in into if e.innovation not in old]
+        assert len(added) == 4 and all(e.source in new and e.weight == 0.0 for e in added)
+    pairs = [(e.source, e.target) for e in wide.edges.values()]
+    assert len(pairs) == len(set(pairs))
 
 
 def test_the_new_layers_take_the_gradient(pool: list[Genome]) -> None:

@@ -833,6 +833,7 @@ def cmd_finetune(args: argparse.Namespace) -> None:
         "seed": args.seed,
         "validation_starts": problem.validation_starts,
         "widen": "x".join(map(str, widen_sizes)) or "none",
+        "widen_bridge": bool(widen_sizes) and method == "gradient",
     }
     settings.update({k: v for k, v in defaults.items() if k not in settings})
     if args.seconds is not None:
@@ -857,7 +858,14 @@ def cmd_finetune(args: argparse.Namespace) -> None:
 
     print(f"fine-tuning {source}/champion.json by {method} into {target}", flush=True)
     if widen_sizes:  # the fine-tuning's own generator: the same seed, the same layers
-        champion = widen(champion, widen_sizes, generator=np.random.default_rng([args.seed, 1]))
+        # PPO: the new layers feed the outputs' own activations (no bridge), which keeps a
+        # sigmoid output smooth where a bridged ramp would clamp the logits' gradient.
+        champion = widen(
+            champion,
+            widen_sizes,
+            generator=np.random.default_rng([args.seed, 1]),
+            bridge=method == "gradient",
+        )
     try:
         if method == "gradient":
             from torchagent.finetune import finetune_control

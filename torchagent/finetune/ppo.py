@@ -230,7 +230,7 @@ class GenomePolicy(ActorCriticPolicy):
         window: int,
         scale_observations: bool = True,
         critic: Sequence[int] = (64, 64),
-        logit_temperature: float = 10.0,
+        logit_temperature: float = 30.0,
         eval_dtype: torch.dtype = torch.float32,
         eval_backend: Backend = "auto",
         **kwargs: Any,
@@ -484,7 +484,7 @@ def finetune_ppo(
     seconds: float | None = None,
     ppo: dict[str, Any] | None = None,
     critic: Sequence[int] = (64, 64),
-    logit_temperature: float = 10.0,
+    logit_temperature: float = 30.0,
     log_std_init: float = -0.5,
     critic_warmup: int = 0,
     eval_dtype: torch.dtype = torch.float32,
@@ -513,7 +513,12 @@ def finetune_ppo(
         ppo: keyword arguments of SB3's ``PPO`` (n_steps, batch_size, learning_rate,
             gamma, ...); SB3's defaults otherwise.
         critic: the critic MLP's hidden sizes.
-        logit_temperature: Discrete actions: the initial factor of the logits.
+        logit_temperature: Discrete actions: the initial factor of the logits. 30: PPO
+            samples from the softmax policy, which must play about as the deterministic
+            argmax did, or PPO starts from a worse policy than evolution's. On 12
+            LunarLander starts two evolved champions (argmax: 5.3 and 217.6) returned
+            -112.4 and 49.6 as softmax policies with a factor of 10, -13.2 and 195.5 with
+            30, 23.3 and 216.4 with 100; 30 leaves PPO some exploration.
         log_std_init: Box actions: the Gaussian's initial log standard deviation.
         critic_warmup: env steps during which only the critic learns (the actor, its
             log-std and its logit temperature are held still): an untrained critic's

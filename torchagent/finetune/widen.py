@@ -65,6 +65,7 @@ def widen(
     *,
     generator: np.random.Generator,
     registry: InnovationRegistry | None = None,
+    bridge: bool = True,
 ) -> Genome:
     """The genome with its outputs bridged and ``sizes`` sigmoid layers beside it; it
     computes what ``genome`` computes (see the module's docstring).
@@ -82,6 +83,11 @@ def widen(
         registry: the run's innovation registry, to widen a genome that goes back into an
             evolution run: the new edges take its numbers and the new nodes ids above
             every id it made. None: innovation numbers and ids above the genome's largest.
+        bridge: True: the outputs become ramps fed by bridge nodes (the new layers add to
+            the output linearly, clamped to [0, 1]). False: the outputs keep their
+            activation and memory and the new layers' edges (weight 0) join their input
+            sums, so a sigmoid output stays smooth where a ramp would clamp: for logits
+            (PPO's Discrete actions), whose gradient a clamp at 0 or 1 stops.
 
     Raises:
         TypeError: ``genome`` is not a Genome or ``generator`` not a numpy Generator.
@@ -129,18 +135,19 @@ def widen(
             next_innovation += 1
         edges.append(EdgeGene(source, target, float(weight), innovation))
 
-    bridge: dict[int, int] = {}
-    for o in genome.output_ids:
-        old = nodes[o]
-        assert old.activation is not None
-        bridge[o] = node(old.activation, old.memory)
-        nodes[o] = NodeGene(o, "output", Activation.RAMP, 0)
+    bridges: dict[int, int] = {}
+    if bridge:
+        for o in genome.output_ids:
+            old = nodes[o]
+            assert old.activation is not None
+            bridges[o] = node(old.activation, old.memory)
+            nodes[o] = NodeGene(o, "output", Activation.RAMP, 0)
     for e in genome.edges.values():
-        if e.target in bridge:  # into the output: now into its bridge node, same weight
-            edge(e.source, bridge[e.target], e.weight)
+        if e.target in bridges:  # into the output: now into its bridge node, same weight
+            edge(e.source, bridges[e.target], e.weight)
         else:
             edges.append(e)
-    for o, h in bridge.items():
+    for o, h in bridges.items():
         edge(h, o, 1.0)
         edge(genome.bias_id, o, 0.0)
     below = list(range(genome.n_inputs))
