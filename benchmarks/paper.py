@@ -215,10 +215,12 @@ NOTES: dict[str, str] = {
     "bipedal_walker": (
         "The default preset runs 100 genomes for 30 generations (20 validation starts) to fit"
         " issue #12's 60 minutes on 2 cores with 2 Ray workers: the paper's 200 x 50 took"
-        " about 3 minutes a generation here. Returns of 2 to 5 (seed 0: 1.9 on the test"
-        " starts, seed 1: 3.9) mean walkers that do not fall (a fall costs 100) and gain"
+        " about 3 minutes a generation here. Returns of 2 to 5 (seeds 0-2: 1.9, 3.9 and 3.9"
+        " on the test starts) mean walkers that do not fall (a fall costs 100) and gain"
         " little ground: in that budget they have not learnt to walk, at or below the"
-        " paper's 4.5 and NEAT's 6.75, nowhere near RL's 250."
+        " paper's 4.5 and NEAT's 6.75, nowhere near RL's 250. Seeds 0 and 1 took 52"
+        " minutes each; seed 2 ran in two pieces (13 and 65 minutes, 78 in all) because"
+        " exploratory PPO runs shared the 2 cores with its second piece."
     ),
 }
 """What differs from the paper and why, under each problem's table."""
