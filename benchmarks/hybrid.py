@@ -62,8 +62,8 @@ starts, seed 0, 60 s of evolution then the gradient, evolution's champion moved 
 after its first minute while the widened champion's gradient kept improving for 4
 minutes). LunarLander: a cap on its generations below."""
 EVOLVE_GENERATIONS: dict[str, int | None] = {"pendulum": None, "lunar_lander": 50}
-"""LunarLander's hybrid evolves ``torchagent run lunar_lander``'s run (50 generations,
-about 8 to 14 minutes on 2 Ray workers here), then PPO takes what is left of the 30
+"""LunarLander's hybrid evolves ``torchagent run lunar_lander``'s run (50 generations:
+211 to 394 s on 2 Ray workers in the records), then PPO takes what is left of the 30
 minutes: a time share would stretch Eq. 7's schedule by the pace of the first
 generations, whose landers crash in a few steps where later ones hover for hundreds."""
 METHODS = ("evolution", "ppo", "hybrid")
