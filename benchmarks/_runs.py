@@ -237,21 +237,6 @@ def _partial(path: Path, config: AgentConfig, settings: Mapping[str, Any]) -> di
     return None
 
 
-def paused(
-    folder: str,
-    problem: str,
-    seed: int,
-    changes: Mapping[str, Any] | None = None,
-    *,
-    preset: str | None = None,
-) -> dict[str, Any] | None:
-    """The partial record of the run if it paused with today's settings (nothing is run)."""
-    changes = dict(changes or {})
-    config, settings = expected(problem, changes, preset)
-    part = partial_paths(record_path(folder, problem, seed, changes, preset))[1]
-    return _partial(part, config, settings)
-
-
 def record_path(
     folder: str,
     problem: str,
@@ -327,11 +312,16 @@ def recorded(
     changes: Mapping[str, Any] | None = None,
     *,
     preset: str | None = None,
+    partial: bool = False,
 ) -> dict[str, Any] | None:
-    """The run's record if one made with today's settings exists (nothing is run)."""
+    """The run's record if one made with today's settings exists; ``partial``: its partial
+    record if it paused with today's settings (nothing is run)."""
     changes = dict(changes or {})
     config, settings = expected(problem, changes, preset)
-    return current(record_path(folder, problem, seed, changes, preset), config, settings)
+    path = record_path(folder, problem, seed, changes, preset)
+    if partial:
+        return _partial(partial_paths(path)[1], config, settings)
+    return current(path, config, settings)
 
 
 def _plain(value: Any) -> float:

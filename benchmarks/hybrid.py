@@ -13,7 +13,7 @@ For each problem and seed, three runs of the same wall-time budget on this machi
   unchanged, :func:`torchagent.finetune.widen`, then ``torchagent finetune``'s gradient
   defaults), else by PPO with the widened genome as the actor
   (:func:`torchagent.finetune.finetune_ppo`, RL Zoo's LunarLander settings, the new layers
-  feeding the outputs' own activations, logits 30 times the outputs).
+  feeding the outputs' own activations, its default logits: 30 times the outputs).
 
 Every run is scored on the same 100 test starts (``held_out_seeds(100, 0)``: no run trains
 or validates on them) and logs its validation score against wall time for the picture.
@@ -77,11 +77,6 @@ LUNAR_PPO = {  # RL Zoo's PPO hyperparameters for LunarLander-v3 (n_envs 16)
     "n_epochs": 4,
     "ent_coef": 0.01,
 }
-LUNAR_TEMPERATURE = 30.0
-"""The logits' initial factor (``exp(s) y``, the outputs ``y`` in [0, 1]). On 12 starts
-the Table I champions of seeds 1 and 2 (deterministic: 5.3 and 217.6) return -112.4 and
-49.6 as softmax policies with a factor of 10, -13.2 and 195.5 with 30, 23.3 and 216.4 with
-100: with 10, PPO begins from a far worse policy than the one evolution found."""
 
 
 def _problem(name: str) -> EpisodicProblem:
@@ -274,7 +269,6 @@ def run_hybrid(
             score_every=65_536,
             seconds=left,
             ppo=LUNAR_PPO,
-            logit_temperature=LUNAR_TEMPERATURE,
             critic_warmup=65_536,
             eval_dtype=problem.dtype,
             eval_backend=problem.backend,
@@ -381,6 +375,14 @@ def main() -> None:
     )
     parser.add_argument("--table-only", action="store_true")
     args = parser.parse_args()
+    if args.evolve_share is not None and not 0 < args.evolve_share <= 1:
+        parser.error(f"--evolve-share must be in (0, 1], got {args.evolve_share}")
+    for flag, value in (
+        ("--evolve-generations", args.evolve_generations),
+        ("--workers", args.workers),
+    ):
+        if value is not None and value < 1:
+            parser.error(f"{flag} must be >= 1, got {value}")
     torch.set_num_threads(1)
     if not args.table_only:
         for name in args.problems:

@@ -38,7 +38,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _runs import RESULTS, mean_std, paused, run_or_pause, save  # noqa: E402
+from _runs import RESULTS, mean_std, run_or_pause, save  # noqa: E402
 from _runs import recorded as recorded_run  # noqa: E402
 
 NEAT_SEEDS = {"mountain_car": 5, "acrobot": 5, "lunar_lander": 5}
@@ -273,7 +273,7 @@ def _paused(problem: str, preset: str) -> list[str]:
     """A sentence per run of ``problem`` under ``preset`` paused part way (``--pause-after``)."""
     out = []
     for seed in range(SEEDS[preset].get(problem, 0)):
-        done = paused(FOLDER, problem, seed, preset=preset)
+        done = recorded_run(FOLDER, problem, seed, preset=preset, partial=True)
         if done is not None:
             planned = done["config"]["generations"]
             out.append(

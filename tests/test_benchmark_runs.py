@@ -25,6 +25,11 @@ def test_a_paused_run_resumes_to_the_same_record(
             break
         part = tmp_path / "paused" / "partial"
         assert len(list(part.glob("*.ckpt"))) == 1 and len(list(part.glob("*.json"))) == 1
+        # What paper.py's table reads of a paused run: its partial record, not a record.
+        done = _runs.recorded("paused", "cartpole", 3, SMALL, partial=True)
+        assert done is not None and done["pieces"] == pieces
+        assert len(done["history"]) == pieces
+        assert _runs.recorded("paused", "cartpole", 3, SMALL) is None
         assert pieces < 10
     assert pieces == SMALL["generations"] and got["pieces"] == pieces
     assert whole["pieces"] == 1
@@ -32,6 +37,7 @@ def test_a_paused_run_resumes_to_the_same_record(
                 "training_champion_test_mean", "episodes", "env_steps"):  # fmt: skip
         assert got[key] == whole[key], key
     assert not list((tmp_path / "paused" / "partial").iterdir())  # cleaned up when done
+    assert _runs.recorded("paused", "cartpole", 3, SMALL, partial=True) is None
     # Recorded: a later call returns the record without running.
     assert _runs.run_or_pause("paused", "cartpole", 3, SMALL, pause_after=0.0) == got
 

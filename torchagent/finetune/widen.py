@@ -67,8 +67,9 @@ def widen(
     registry: InnovationRegistry | None = None,
     bridge: bool = True,
 ) -> Genome:
-    """The genome with its outputs bridged and ``sizes`` sigmoid layers beside it; it
-    computes what ``genome`` computes (see the module's docstring).
+    """The genome with ``sizes`` sigmoid layers beside it and its outputs bridged (or, with
+    ``bridge=False``, fed by the last layer directly); it computes what ``genome`` computes
+    (see the module's docstring).
 
     Initial weights: a node with ``n`` sources draws them from N(0, (2 / sqrt(n))^2) (a
     sigmoid of ``2 v`` is a shifted tanh of ``v``, so this is LeCun's initialisation of the
