@@ -103,8 +103,12 @@ def _evolve(
     """The defaults' evolution; its champion and the generations it ran.
 
     ``generations`` None: generation after generation until ``seconds`` have passed, the
-    planned length (Eq. 7's t_max) set from the pace of the first three generations so that
-    the diversity schedule spans the budget. ``generations`` N: the defaults' run of N
+    planned length (Eq. 7's t_max) set after every generation from the third on, from the
+    pace of the last three generations and the time left, so that the diversity schedule
+    spans the budget (LunarLander's first generations crash in a few steps and take a
+    second or two; later ones hover for hundreds of steps: a plan fixed from the first
+    three would have ended its schedule several hundred generations after the budget).
+    ``generations`` N: the defaults' run of N
     generations (``torchagent run PROBLEM --generations N``), stopped early only if
     ``seconds`` pass first. ``workers``: play the episodes on that many local Ray workers
     (the same run, only faster)."""
@@ -120,14 +124,18 @@ def _evolve(
     try:
         agent = Agent(_problem(name), config, seed=seed, executor=executor)
         start = time.monotonic()
+        ends = [start]  # when each generation ended
         while time.monotonic() - start < seconds:
             if generations is not None and agent.state.generation >= generations:
                 break
             stats = agent.step()
-            curve.append((time.monotonic() - t0, float(stats.get("validation/champion", math.nan))))
-            if generations is None and agent.state.generation == 3:
-                pace = (time.monotonic() - start) / 3
-                planned = max(4, int(seconds / pace))
+            ends.append(time.monotonic())
+            curve.append((ends[-1] - t0, float(stats.get("validation/champion", math.nan))))
+            done = agent.state.generation
+            if generations is None and done >= 3:
+                pace = (ends[-1] - ends[-4]) / 3
+                left = seconds - (ends[-1] - start)
+                planned = done + max(1, int(left / pace))
                 agent.state.config = dataclasses.replace(config, generations=planned)
     finally:
         if executor is not None:
