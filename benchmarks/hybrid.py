@@ -3,7 +3,8 @@
 For each problem and seed, three runs of the same wall-time budget on this machine:
 
 - ``evolution``: ``torchagent run PROBLEM``'s defaults, generation after generation until
-  the budget is spent; the run's champion (the best validated genome).
+  the budget is spent, Eq. 7's planned length re-planned from the pace as it goes; the
+  run's champion (the best validated genome).
 - ``ppo``: stable-baselines3's PPO with its own defaults and its own MLP policy
   (``MlpPolicy``), trained until the budget is spent; its deterministic policy.
 - ``hybrid``: evolution for a share of the budget (Pendulum-v1: a quarter; LunarLander-v3:
@@ -22,7 +23,8 @@ the table grows across sessions); ``results/hybrid.md`` and ``results/hybrid.png
 rebuilt from whatever records exist.
 
     python benchmarks/hybrid.py --problems pendulum --seeds 0 1 2
-    python benchmarks/hybrid.py --problems lunar_lander --methods hybrid --workers 2
+    python benchmarks/hybrid.py --problems lunar_lander --methods hybrid evolution --workers 2
+    taskset -c 0 python benchmarks/hybrid.py --problems lunar_lander --methods ppo --seeds 0
     python benchmarks/hybrid.py --table-only
 """
 
