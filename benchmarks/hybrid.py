@@ -107,9 +107,9 @@ def _evolve(
     ``generations`` None: generation after generation until ``seconds`` have passed, the
     planned length (Eq. 7's t_max) set after every generation from the third on, from the
     pace of the last three generations and the time left, so that the diversity schedule
-    spans the budget (LunarLander's first generations crash in a few steps and take a
-    second or two; later ones hover for hundreds of steps: a plan fixed from the first
-    three would have ended its schedule several hundred generations after the budget).
+    spans the budget (LunarLander's first generations take 2 to 4 s, its last ones 16 to
+    25 s: a plan fixed from the first three was 620 to 660 generations where 126 to 237
+    fitted the 30 minutes).
     ``generations`` N: the defaults' run of N
     generations (``torchagent run PROBLEM --generations N``), stopped early only if
     ``seconds`` pass first. ``workers``: play the episodes on that many local Ray workers
