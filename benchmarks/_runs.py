@@ -134,11 +134,11 @@ def run_or_pause(
             agent = Agent(problem_obj, config, seed=seed, executor=executor)
         start = time.perf_counter()
         history: list[dict[str, float]] = list(done["history"])
-        while agent.state.generation < config.generations:
+        while not agent.finished():  # config.generations, or its env-step budget spent
             history.append({k: _plain(v) for k, v in agent.step().items() if k in CURVES})
             elapsed = time.perf_counter() - start
             late = pause_after is not None and elapsed > pause_after
-            if late and agent.state.generation < config.generations:
+            if late and not agent.finished():
                 agent.save(ckpt)
                 done.update(
                     seconds=done["seconds"] + elapsed,
@@ -150,8 +150,8 @@ def run_or_pause(
                 )
                 save(part, done)
                 print(
-                    f"{path.name}: paused after generation {agent.state.generation} of "
-                    f"{config.generations} ({done['seconds']:.0f} s so far)",
+                    f"{path.name}: paused after generation {agent.state.generation} "
+                    f"({done['seconds']:.0f} s so far)",
                     flush=True,
                 )
                 return None
@@ -197,7 +197,7 @@ def _record(
         "config": config.to_dict(),
         "settings": settings,
         "seconds": seconds,
-        "generations": config.generations,
+        "generations": agent.state.generation,
         "population": config.population_size,
         "train_fitness": float(trained.fitness),
         "validation_score": _plain(agent.state.validated_score),

@@ -116,6 +116,45 @@ def test_a_run_stopped_early_and_resumed_equals_the_uninterrupted_run(tmp_path: 
     assert a == b
 
 
+def test_an_env_step_budget_run_stopped_and_resumed_equals_the_uninterrupted_run(
+    tmp_path: Path,
+) -> None:
+    full, part = tmp_path / "full", tmp_path / "part"
+    common = ["--env-steps", "120000", "--pop-size", "20", "--seed", "1", "--quiet"]
+    common += ["--set", "validation_starts=5"]  # cartpole validates on 500 by default
+    out = cli("run", "cartpole", *common, "--run-dir", full)
+    assert out.returncode == 0, out.stderr
+    state = load_checkpoint(full / "checkpoints" / "latest.pt")
+    spent = state.env_steps + state.validation_env_steps  # validation counts too
+    assert state.validation_env_steps > 0
+    assert state.config.env_step_budget == 120_000 <= spent
+    assert f"{state.generation} generations ({spent} env steps)" in out.stdout
+    assert state.generation >= 3
+    out = cli("run", "cartpole", *common, "--run-dir", part, "--stop-after", "2")
+    assert out.returncode == 0, out.stderr
+    assert "stopped after generation 2, its env-step budget not spent" in out.stdout
+    out = cli("resume", part, "--quiet")
+    assert out.returncode == 0, out.stderr
+    assert _history(part) == _history(full)
+    assert [int(r["diversity/t_max"]) for r in _history(full)][-1] >= state.generation
+    assert (part / "champion.json").read_text() == (full / "champion.json").read_text()
+
+
+def test_a_generation_count_given_replaces_a_default_env_step_budget(tmp_path: Path) -> None:
+    from torchagent import registry
+
+    spec = registry.get("lunar_lander")
+    assert spec.config["env_step_budget"] > 0  # the default runs to a budget of env steps
+    (tmp_path / "one.toml").write_text("[config]\ngenerations = 1\n")
+    for i, how in enumerate((["--generations", "1"], ["--config", tmp_path / "one.toml"])):
+        run_dir = tmp_path / f"ll{i}"
+        out = cli("run", "lunar_lander", *how, "--pop-size", "6", "--run-dir", run_dir, "--quiet")
+        assert out.returncode == 0, out.stderr
+        config = load_checkpoint(run_dir / "checkpoints" / "latest.pt").config
+        assert config.generations == 1 and config.env_step_budget == 0
+        assert "1 generations in" in out.stdout
+
+
 def test_ctrl_c_finishes_the_generation_and_says_how_to_resume(tmp_path: Path) -> None:
     """SIGINT mid-run: the generation under way completes and is checkpointed, the process
     exits 130 with the resume line, and the resumed run equals an uninterrupted one."""
@@ -176,6 +215,7 @@ def test_problems_lists_xor() -> None:
         (["run", "cartpole", "--set", "scenarios=0"], "scenarios must be an integer >= 1"),
         (["run", "cartpole", "--set", "progressive=maybe"], "progressive=maybe: expected a bool"),
         (["run", "xor", "--stop-after", "0"], "--stop-after must be >= 1"),
+        (["run", "xor", "--env-steps", "-5"], "env_step_budget must be >= 0, got -5"),
         (["run", "xor", "--set", "population_size=1"], "population_size"),
         (["run", "xor", "--set", "memory"], "expects key=value"),
         (["resume", "/nonexistent/run"], "no run directory"),

@@ -427,3 +427,84 @@ def test_checkpoint_formats_2_3_and_4_load_to_the_same_state(tmp_path: Path) -> 
         torch.save(bad_data, tmp_path / "bad.pt")
         with pytest.raises(ValueError, match="genomes"):
             load_checkpoint(tmp_path / "bad.pt")
+
+
+def stepping_fitness(genomes: list[Genome]) -> Evaluation:
+    """:func:`bounded_fitness`, with an episode per genome whose length grows with its
+    edges (so that a generation's env steps change as the networks do)."""
+    steps = sum(10 + 3 * len(g.edges) for g in genomes)
+    return Evaluation(bounded_fitness(genomes).fitness, len(genomes), steps)
+
+
+def test_planned_generations_fits_the_steps_left_at_the_last_three_generations_pace() -> None:
+    from torchagent.evolution import planned_generations
+
+    # One generation: 100 steps (the initial population's included); 900 left at 100 each.
+    assert planned_generations([100], 1000) == 10
+    # Four: the pace of the last three is (600 - 100) / 3; 400 left need 2.4, so 3 more.
+    assert planned_generations([100, 250, 400, 600], 1000) == 7
+    # Two: (300 - 0) / 2 = 150 a generation, 700 left: 4.67, so 5 more.
+    assert planned_generations([100, 300], 1000) == 7
+    # Spent or overspent: the schedule still plans one more generation, never the past.
+    assert planned_generations([600, 1200], 1000) == 3
+    with pytest.raises(ValueError, match="generation done"):
+        planned_generations([], 1000)
+    with pytest.raises(ValueError, match="budget"):
+        planned_generations([10], 0)
+
+
+def test_an_env_step_budget_ends_the_run_with_the_generation_that_spends_it() -> None:
+    budget = 60_000
+    agent = Agent(
+        stepping_fitness,
+        small_config(env_step_budget=budget, generations=3),
+        seed=4,
+        n_inputs=3,
+        n_outputs=2,
+    )
+    result = agent.run()
+    st = agent.state
+    assert st.env_steps >= budget > st.steps_at[-2]  # the last generation spent it, no more
+    assert st.steps_at == [int(s["cost/env_steps"]) for s in result.history]
+    assert st.generation == len(result.history) > 3  # the 3 planned first were not the cap
+    # Eq. 7's t_max, re-planned from the steps after each generation, by hand.
+    for g, stats in enumerate(result.history, start=1):
+        window = st.steps_at[max(0, g - 4) : g] if g > 3 else [0, *st.steps_at[:g]]
+        pace = (window[-1] - window[0]) / (len(window) - 1)
+        expected = g + max(1, math.ceil((budget - st.steps_at[g - 1]) / pace))
+        assert stats["diversity/t_max"] == expected
+    # Given, a generation count overrides the budget; without a budget t_max is fixed.
+    short = Agent(
+        stepping_fitness,
+        small_config(env_step_budget=budget),
+        seed=4,
+        n_inputs=3,
+        n_outputs=2,
+    )
+    assert len(short.run(2).history) == 2
+    plain = Agent(stepping_fitness, small_config(), seed=4, n_inputs=3, n_outputs=2)
+    assert {s["diversity/t_max"] for s in plain.run().history} == {20}
+
+
+def test_a_budgeted_run_resumed_from_a_checkpoint_equals_the_uninterrupted_one(
+    tmp_path: Path,
+) -> None:
+    def make() -> Agent:
+        config = small_config(env_step_budget=40_000)
+        return Agent(stepping_fitness, config, seed=6, n_inputs=3, n_outputs=2)
+
+    full = make()
+    full.run()
+    first = make()
+    first.run(3)
+    path = first.save(tmp_path / "gen3.pt")
+    resumed = Agent.from_state(load_checkpoint(path), stepping_fitness)
+    assert resumed.state.steps_at == first.state.steps_at and resumed.state.planned > 0
+    resumed.run()
+    assert state_to_data(resumed.state) == state_to_data(full.state)
+    assert full.state.generation > 3
+
+
+def test_a_negative_env_step_budget_is_refused() -> None:
+    with pytest.raises(ValueError, match="env_step_budget must be >= 0"):
+        AgentConfig(env_step_budget=-1)

@@ -259,17 +259,25 @@ class _StopRun(Exception):
 def _evolve(
     agent: Agent,
     root: Path,
-    generations: int,
+    generations: int | None,
     quiet: bool,
     stop_after: int | None = None,
     hparams: Mapping[str, Any] | None = None,
 ) -> None:
-    """Run to ``generations`` with the run directory's reporters, stopping early after
-    generation ``stop_after`` or on SIGINT (then :class:`RunStopped`). However it ends,
-    ``history.png`` is drawn from the history written so far; ``hparams`` are the run's
-    settings for TensorBoard's HParams dashboard."""
+    """Run to ``generations`` (None: the run's plan, :meth:`Agent.finished`) with the run
+    directory's reporters, stopping early after generation ``stop_after`` or on SIGINT
+    (then :class:`RunStopped`). However it ends, ``history.png`` is drawn from the history
+    written so far; ``hparams`` are the run's settings for TensorBoard's HParams
+    dashboard."""
     target = generations
-    progress = Progress(target, agent.state.generation, not quiet)
+    budget = agent.state.config.env_step_budget
+    shown = target if target is not None or budget > 0 else agent.state.config.generations
+    progress = Progress(
+        agent.state.t_max if target is None else target,
+        agent.state.generation,
+        not quiet,
+        replanned=target is None and budget > 0,
+    )
     start = time.perf_counter()
     board = TensorBoardLogger(root / "tensorboard", run_settings=hparams)
     with _Interrupt() as interrupt:
@@ -284,7 +292,7 @@ def _evolve(
         except _StopRun:
             result = None
         except KeyboardInterrupt:
-            raise RunStopped(root, agent.state.generation, target, interrupted=True) from None
+            raise RunStopped(root, agent.state.generation, shown, interrupted=True) from None
         except WorkerError as err:
             if not (root / "checkpoints" / "latest.pt").exists():
                 raise CLIError(str(err)) from None
@@ -297,7 +305,7 @@ def _evolve(
             board.close()
             _draw_history(root)
     if result is None:
-        raise RunStopped(root, agent.state.generation, target, interrupted=interrupt.requested)
+        raise RunStopped(root, agent.state.generation, shown, interrupted=interrupt.requested)
     champ, st = result.champion, agent.state
     score = f"champion fitness {champ.fitness:.6g}"
     if st.validated is not None:
@@ -306,8 +314,9 @@ def _evolve(
             f"champion: validation score {st.validated_score:.6g} over {starts} starts, "
             f"training fitness {champ.fitness:.6g}"
         )
+    steps = f" ({st.all_env_steps} env steps)" if st.config.env_step_budget > 0 else ""
     print(
-        f"{st.generation} generations in {time.perf_counter() - start:.1f} s; "
+        f"{st.generation} generations{steps} in {time.perf_counter() - start:.1f} s; "
         f"{score} ({champ.num_hidden} hidden nodes, "
         f"{len(champ.edges)} edges); run directory {root}"
     )
@@ -337,11 +346,17 @@ class RunStopped(Exception):
     completed and the run directory was removed."""
 
     def __init__(
-        self, root: Path, generation: int, target: int, interrupted: bool, saved: bool = True
+        self,
+        root: Path,
+        generation: int,
+        target: int | None,
+        interrupted: bool,
+        saved: bool = True,
     ) -> None:
         if saved:
+            plan = ", its env-step budget not spent" if target is None else f" of {target}"
             message = (
-                f"stopped after generation {generation} of {target}; resume with: "
+                f"stopped after generation {generation}{plan}; resume with: "
                 f"torchagent resume {root}"
             )
         else:
@@ -371,6 +386,11 @@ def cmd_run(args: argparse.Namespace) -> None:
         overrides["population_size"] = args.pop_size
     if args.generations is not None:
         overrides["generations"] = args.generations
+    if args.env_steps is not None:
+        overrides["env_step_budget"] = args.env_steps
+    asked = {**file_config, **overrides}
+    if "generations" in asked and "env_step_budget" not in asked:
+        overrides["env_step_budget"] = 0  # a generation count given is the run's length
     if args.scenarios is not None:
         set_settings["scenarios"] = args.scenarios
     if args.full_evaluation:
@@ -402,13 +422,13 @@ def cmd_run(args: argparse.Namespace) -> None:
         root.mkdir(parents=True, exist_ok=True)
         atomic_write_text(root / "config.toml", config_toml(run_settings, settings, config))
         hparams = _run_hparams(run_settings, settings)
-        _evolve(agent, root, config.generations, args.quiet, args.stop_after, hparams)
+        _evolve(agent, root, None, args.quiet, args.stop_after, hparams)
     except BaseException as err:
         if (root / "checkpoints" / "latest.pt").exists():
             raise  # a generation is saved: the run can be resumed, the directory stays
         _remove_unstarted(root, created)
         if isinstance(err, (RunStopped, KeyboardInterrupt)):
-            raise RunStopped(root, 0, config.generations, True, saved=False) from None
+            raise RunStopped(root, 0, None, True, saved=False) from None
         if isinstance(err, CLIError):
             raise CLIError(f"{err}; no generation completed, {root} removed") from None
         raise
@@ -508,7 +528,7 @@ def cmd_resume(args: argparse.Namespace) -> None:
         agent = Agent.from_state(state, problem, executor=executor)
     except ValueError as err:
         raise CLIError(str(err)) from None
-    target = args.generations or agent.state.config.generations
+    target = args.generations  # None: the run's own plan (its generations or env steps)
     try:
         if executor is not None:
             _start(executor)
@@ -992,7 +1012,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="evolve a network for a problem")
     run.add_argument("problem", help="a name from 'torchagent problems'")
-    run.add_argument("--generations", type=int, help="generations to run (config default)")
+    run.add_argument(
+        "--generations",
+        type=int,
+        help="generations to run (config default); given without --env-steps, it replaces "
+        "a problem's default env-step budget",
+    )
+    run.add_argument(
+        "--env-steps",
+        type=int,
+        metavar="N",
+        help="a budget of N training env steps: the run ends with the generation that "
+        "spends it, Eq. 7's schedule planned to fit (config field env_step_budget; 0: none)",
+    )
     run.add_argument("--pop-size", type=int, help="population size N")
     run.add_argument("--seed", type=int, default=0, help="the run's only seed (default 0)")
     run.add_argument("--config", type=Path, help="a TOML file with a [config] table")
@@ -1025,7 +1057,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     resume = sub.add_parser("resume", help="continue a run from its latest checkpoint")
     resume.add_argument("run_dir", type=Path)
-    resume.add_argument("--generations", type=int, help="total generations to reach")
+    resume.add_argument(
+        "--generations",
+        type=int,
+        help="total generations to reach (default: the run's plan, its generations or "
+        "its env-step budget)",
+    )
     resume.add_argument("--quiet", action="store_true")
     resume.add_argument("--stop-after", type=int, metavar="K", help=STOP_AFTER_HELP)
     _add_worker_options(resume)

@@ -67,7 +67,16 @@ class AgentConfig:
     population_size: int = 200
     """N, the number of genomes; >= 2 (paper Table I uses 100-200)."""
     generations: int = 50
-    """t_max, the planned number of generations (sets the decay of Eq. 7); >= 1."""
+    """t_max, the planned number of generations (sets the decay of Eq. 7); >= 1. With an
+    ``env_step_budget`` it is only the plan of the first generation."""
+    env_step_budget: int = 0
+    """A budget in env steps (``EvolutionState.all_env_steps``: every step played, to score
+    genomes, refine them (Lamarckian) and validate them), or 0 for none. With a
+    budget the run ends with the first generation that brings the steps to it, whatever
+    ``generations`` says, and Eq. 7's t_max is re-planned after every generation as the
+    generations done plus those the steps left pay for at the pace of the last three
+    (``EvolutionState.planned``). A step count, unlike a clock, gives the same run on any
+    machine at any load; >= 0."""
     initial_topology: Topology = "agent"
     """'agent': random hidden nodes with mean sqrt(n_I) n_O (II.B); 'minimal': none (NEAT)."""
     memory: bool = True
@@ -229,6 +238,7 @@ class AgentConfig:
             _check_type(f.name, getattr(self, f.name), hints[f.name])
         _at_least(self, "population_size", 2)
         _at_least(self, "generations", 1)
+        _at_least(self, "env_step_budget", 0)
         for name in ("weight", "add_edge", "add_node", "activation", "memory"):
             lo_name, hi_name = f"{name}_rate_min", f"{name}_rate_max"
             for n in (f"{name}_rate", lo_name, hi_name):

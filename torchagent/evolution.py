@@ -227,18 +227,30 @@ class Agent:
                 validate(self.state, self.problem, stats)
                 return stats
 
+    def finished(self, generations: int | None = None) -> bool:
+        """Whether a run to ``generations`` generations is complete; with None (the
+        default), whether the run's own plan is: its ``env_step_budget`` spent if it has
+        one, else ``config.generations`` done."""
+        st = self.state
+        if generations is not None:
+            return st.generation >= generations
+        if st.config.env_step_budget > 0:
+            return st.budget_spent
+        return st.generation >= st.config.generations
+
     def run(self, generations: int | None = None, callbacks: Iterable[Callback] = ()) -> RunResult:
-        """Run until ``generations`` generations are complete (default: config.generations).
+        """Run until ``generations`` generations are complete (default: the run's plan,
+        :meth:`finished`: its ``env_step_budget`` spent, or ``config.generations`` done).
 
         Args:
-            generations: the total generation count to reach (resumed runs continue).
+            generations: the total generation count to reach (resumed runs continue);
+                given, it overrides an ``env_step_budget``.
             callbacks: called as ``cb(agent, stats)`` after every generation; they observe,
                 never steer.
         """
-        target = self.state.config.generations if generations is None else generations
         cbs = list(callbacks)
         history: list[Stats] = []
-        while self.state.generation < target:
+        while not self.finished(generations):
             stats = self.step()
             history.append(stats)
             for cb in cbs:
@@ -610,6 +622,9 @@ def _after_stage2(st: EvolutionState) -> Stats:
     t0 = time.perf_counter()
     fit = st.fitness
     st.generation += 1
+    st.steps_at.append(st.all_env_steps)
+    if c.env_step_budget > 0:
+        st.planned = planned_generations(st.steps_at, c.env_step_budget)
     # The next generation's niches, and D_t of the population this generation made.
     vectors = _speciate(st)
     d_prev = st.diversity_controlled
@@ -618,11 +633,11 @@ def _after_stage2(st: EvolutionState) -> Stats:
     if st.d0 > 0:
         if c.diversity_target == "anchored":
             t, reference = st.generation, st.d0
-            d_desired = adaptation.desired_diversity(st.d0, t, c.generations, c.beta_d)
+            d_desired = adaptation.desired_diversity(st.d0, t, st.t_max, c.beta_d)
         else:
             reference = d_prev if d_prev > 0 else st.d0
             d_desired = adaptation.stepwise_desired_diversity(
-                reference, st.generation, c.generations, c.beta_d
+                reference, st.generation, st.t_max, c.beta_d
             )
         st.tournament_ratio = adaptation.update_tournament_ratio(
             st.tournament_ratio,
@@ -724,6 +739,7 @@ def _stats(
         "diversity/mst": st.diversity,
         "diversity/controlled": d_t,
         "diversity/desired": d_desired,
+        "diversity/t_max": st.t_max,
         "selection/n_t": st.n_t,
         "selection/n_w": st.n_w,
         "selection/ratio": st.tournament_ratio,
@@ -744,6 +760,26 @@ def _stats(
     }
     st.new_evaluated = 0
     return stats
+
+
+def planned_generations(steps_at: Sequence[int], budget: int, window: int = 3) -> int:
+    """Eq. 7's t_max for a run with an env-step budget: the generations done
+    (``len(steps_at)``, the env steps counted at the end of each) plus those the steps left
+    pay for at the mean pace of the last ``window`` generations (the first generation's
+    steps include the initial population's), at least one more.
+
+    Raises:
+        ValueError: no generation done, or a budget or window below 1.
+    """
+    if not steps_at or budget < 1 or window < 1:
+        raise ValueError(
+            f"need a generation done, budget >= 1, window >= 1; got {len(steps_at)} "
+            f"generations, budget {budget}, window {window}"
+        )
+    done = len(steps_at)
+    first = steps_at[-window - 1] if done > window else 0
+    pace = max(1.0, (steps_at[-1] - first) / min(window, done))
+    return done + max(1, math.ceil((budget - steps_at[-1]) / pace))
 
 
 def _pending(st: EvolutionState) -> list[Genome]:

@@ -427,9 +427,12 @@ class Progress:
     """A tqdm bar over generations: best and mean fitness, the champion's validation score
     where the run validates, diversity."""
 
-    def __init__(self, total: int, done: int, enabled: bool) -> None:
+    def __init__(self, total: int, done: int, enabled: bool, replanned: bool = False) -> None:
+        """``replanned``: the total follows the run's re-planned length (``state.t_max``,
+        a run with an env-step budget)."""
         from tqdm import tqdm
 
+        self.replanned = replanned
         self.bar = tqdm(total=total, initial=done, unit="gen", disable=not enabled)
 
     def __call__(self, agent: Agent, stats: Stats) -> None:
@@ -440,6 +443,8 @@ class Progress:
         if "validation/champion" in stats:
             shown["val"] = f"{stats['validation/champion']:.4g}"
         self.bar.set_postfix(**shown, D=f"{stats['diversity/mst']:.4g}")
+        if self.replanned:
+            self.bar.total = agent.state.t_max
         self.bar.update(1)
 
     def close(self) -> None:

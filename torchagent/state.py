@@ -53,6 +53,10 @@ class EvolutionState:
         validation_scores: the validation score of every genome of the population that has
             one, by :meth:`Genome.digest` (so that none is validated twice).
         validation_episodes, validation_env_steps: what validation cost.
+        steps_at: :attr:`all_env_steps` at the end of every generation (the pace of a run
+            with an ``env_step_budget``).
+        planned: Eq. 7's t_max as last planned from the budget (0: ``config.generations``;
+            :attr:`t_max`).
         registry: the run's innovation numbers.
         rng: the run's generator; every random draw goes through it.
         evaluations, episodes, env_steps: cost counters.
@@ -103,6 +107,26 @@ class EvolutionState:
     validation_scores: dict[str, float] = field(default_factory=dict)
     validation_episodes: int = 0
     validation_env_steps: int = 0
+    steps_at: list[int] = field(default_factory=list)
+    planned: int = 0
+
+    @property
+    def t_max(self) -> int:
+        """Eq. 7's planned number of generations: ``config.generations``, or with an
+        ``env_step_budget`` the plan made after the last generation."""
+        return self.planned or self.config.generations
+
+    @property
+    def all_env_steps(self) -> int:
+        """Every env step the run has played: scoring, Lamarckian refinement and validation
+        (what an ``env_step_budget`` counts)."""
+        return self.env_steps + self.validation_env_steps
+
+    @property
+    def budget_spent(self) -> bool:
+        """Whether the run's ``env_step_budget`` (if it has one) is spent."""
+        budget = self.config.env_step_budget
+        return budget > 0 and self.generation >= 1 and self.all_env_steps >= budget
 
     @property
     def run_champion(self) -> Genome | None:
