@@ -137,6 +137,12 @@ def run_or_pause(
         while not agent.finished():  # config.generations, or its env-step budget spent
             history.append({k: _plain(v) for k, v in agent.step().items() if k in CURVES})
             elapsed = time.perf_counter() - start
+            if agent.state.generation % 10 == 0:
+                print(
+                    f"{path.name}: generation {agent.state.generation}, "
+                    f"{agent.state.all_env_steps} env steps, {elapsed:.0f} s",
+                    flush=True,
+                )
             late = pause_after is not None and elapsed > pause_after
             if late and not agent.finished():
                 agent.save(ckpt)

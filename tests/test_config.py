@@ -161,7 +161,12 @@ def test_lunar_lander_runs_without_memory_nodes_unless_asked() -> None:
     default, long_run, paper = (
         AgentConfig.from_dict(spec.preset(p)[0]) for p in ("default", "long_run", "paper")
     )
-    assert default == AgentConfig(population_size=200, generations=50, memory=False)
+    budget = default.env_step_budget
+    assert budget > 0  # the default runs to a budget of env steps; the paper's, generations
+    assert default == AgentConfig(
+        population_size=200, generations=50, memory=False, env_step_budget=budget
+    )
     assert long_run == default
     assert paper.memory is True and AgentConfig().memory is True
+    assert paper.env_step_budget == 0 and paper.generations == 50
     assert AgentConfig.from_dict({**spec.preset("default")[0], "memory": True}).memory
