@@ -292,10 +292,17 @@ def expected(
 
 ADDED_OFF = {
     name: getattr(DEFAULTS, name)
-    for name in ("lamarck_every", "lamarck_top", "lamarck_steps", "lamarck_method")
+    for name in (
+        "lamarck_every",
+        "lamarck_top",
+        "lamarck_steps",
+        "lamarck_method",
+        "env_step_budget",
+    )
 }
 """Config fields added after records were first made, at their defaults, which mean what a
-run without them did (no Lamarckian step): a record that lacks them ran with these."""
+run without them did (no Lamarckian step, no env-step budget): a record that lacks them ran
+with these."""
 
 
 def current(path: Path, config: AgentConfig, settings: Mapping[str, Any]) -> dict[str, Any] | None:

@@ -46,8 +46,10 @@ VARIANTS: dict[str, tuple[str | None, dict[str, Any]]] = {
         None,
         {"schedule": "fresh", "scenarios": 10, "validation_starts": 50, "population_size": 100},
     ),
-    "generations=100": (None, {"generations": 100}),
-    "generations=75": (None, {"generations": 75}),
+    # A generation count, not lunar_lander's default env-step budget.
+    "generations=100": (None, {"generations": 100, "env_step_budget": 0}),
+    "generations=75": (None, {"generations": 75, "env_step_budget": 0}),
+    "env_steps=20M": (None, {"env_step_budget": 20_000_000}),
     "long_run fixed+val": ("long_run", {"schedule": "fixed", "validation_starts": 50}),
     "long_run fresh+val": ("long_run", {"schedule": "fresh", "validation_starts": 50}),
 }

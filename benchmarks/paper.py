@@ -210,7 +210,12 @@ NOTES: dict[str, str] = {
         " best's, so the paper's thresholds must have been laxer). The default's raw"
         " observations (the bounds are far wider than the values, so scaling shrinks most"
         " inputs to about 0.1), no memory nodes, fresh scenarios and validation are what"
-        " reach 200 on some seeds."
+        " reach 200. The default runs to a budget of 15 M env steps (validation's"
+        " included), Eq. 7's schedule re-planned to fit it, on 2 Ray workers: 85 to 248"
+        " generations in 636 to 805 s. Seeds 0-4: 233.0, 34.6, 233.3, 206.5, 251.2 on the"
+        " test starts, 4 of 5 at 200, mean 191.7, short of the issue's 200 (50 generations"
+        " gave 230.5, -3.6, 188.9, 53.0, 221.8). Seed 1 stalls: its validation score"
+        " climbs only from 18 to 77 over its last 170 generations."
     ),
     "bipedal_walker": (
         "The default preset runs 100 genomes for 30 generations (20 validation starts) to fit"
@@ -289,15 +294,21 @@ def curves(problems: list[str], path: Path) -> None:
 
     fig = Figure(figsize=(4.2 * len(problems), 3.6), layout="constrained")
     for ax, problem in zip(fig.subplots(1, len(problems), squeeze=False)[0], problems, strict=True):
+        uneven = False
         for preset, colour in (("paper", "#1f77b4"), ("default", "#d62728")):
             records = recorded(problem, preset)
             if not records:
                 continue
             for key, style in (("fitness/best_so_far", "-"), ("validation/champion", "--")):
                 rows = [r["curves"].get(key) for r in records]
-                if not all(rows) or len({len(x) for x in rows}) != 1:
+                if not all(rows):
                     continue
-                a = np.asarray(rows, dtype=np.float64)
+                # Runs to an env-step budget end at different generations: past a run's
+                # end, the median and range are over the runs still going.
+                uneven = uneven or len({len(x) for x in rows}) > 1
+                a = np.full((len(rows), max(len(x) for x in rows)), np.nan)
+                for i, x in enumerate(rows):
+                    a[i, : len(x)] = np.asarray(x, dtype=np.float64)
                 if np.isnan(a).all():
                     continue
                 g = np.arange(1, a.shape[1] + 1)
@@ -308,6 +319,8 @@ def curves(problems: list[str], path: Path) -> None:
         ax.set_title(problem)
         ax.set_xlabel("generation")
         ax.set_ylabel("champion's score (median, range over seeds)")
+        if uneven:
+            ax.set_xlabel("generation (past a run's end: the runs still going)")
         if ax.lines:
             ax.legend(fontsize=7)
         else:

@@ -50,3 +50,36 @@ def test_a_stale_pause_starts_again(tmp_path: Path, monkeypatch: pytest.MonkeyPa
     record = _runs.run_or_pause("r", "cartpole", 0, SMALL)
     assert record is not None and record["pieces"] == 1
     assert record == _runs.run("fresh", "cartpole", 0, SMALL) | {"seconds": record["seconds"]}
+
+
+def test_records_made_before_a_config_field_existed_still_count(tmp_path: Path) -> None:
+    """The committed records predate ``env_step_budget`` (and the Lamarckian fields): a
+    record without them ran with them off, so it is current where the defaults have them
+    off, and stale where they do not (lunar_lander's default runs to a budget)."""
+    import json
+
+    folder = _runs.RESULTS / "table1"
+    acrobot = json.loads((folder / "acrobot-preset=paper-seed0.json").read_text())
+    assert "env_step_budget" not in acrobot["config"]
+    assert _runs.recorded("table1", "acrobot", 0, preset="paper") == acrobot
+    config, settings = _runs.expected("lunar_lander", {}, None)
+    assert config.env_step_budget > 0
+    old = {**acrobot, "config": {**config.to_dict()}, "settings": dict(settings)}
+    del old["config"]["env_step_budget"]
+    path = tmp_path / "no-budget.json"
+    path.write_text(json.dumps(old))
+    assert _runs.current(path, config, settings) is None
+    old["config"]["env_step_budget"] = config.env_step_budget
+    path.write_text(json.dumps(old))
+    assert _runs.current(path, config, settings) == old
+
+
+def test_a_budgeted_run_is_recorded_with_the_generations_it_ran(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(_runs, "RESULTS", tmp_path)
+    budget = {**SMALL, "env_step_budget": 100_000}
+    record = _runs.run("b", "cartpole", 1, budget)
+    # The run went past the 4 generations of its first plan, to the budget.
+    assert record["generations"] == len(record["curves"]["fitness/best"]) > 4
+    assert record["config"]["env_step_budget"] == 100_000
