@@ -115,7 +115,8 @@ def _evolve(
     ``seconds`` pass first. ``workers``: play the episodes on that many local Ray workers
     (the same run, only faster)."""
     spec = registry.get(name)
-    config = AgentConfig.from_dict(dict(spec.config))
+    # The clock (or N generations) plans this run, not a default budget of env steps.
+    config = AgentConfig.from_dict({**spec.config, "env_step_budget": 0})
     if generations is not None:
         config = dataclasses.replace(config, generations=generations)
     executor = None

@@ -280,10 +280,15 @@ def _paused(problem: str, preset: str) -> list[str]:
     for seed in range(SEEDS[preset].get(problem, 0)):
         done = recorded_run(FOLDER, problem, seed, preset=preset, partial=True)
         if done is not None:
-            planned = done["config"]["generations"]
+            budget = done["config"].get("env_step_budget", 0)
+            planned = (
+                f"{len(done['history'])} generations (of a budget of {budget:,} env steps)"
+                if budget
+                else f"{len(done['history'])} of {done['config']['generations']} generations"
+            )
             out.append(
-                f"In progress ({preset} preset): seed {seed}, {len(done['history'])} of"
-                f" {planned} generations in {done['seconds']:.0f} s"
+                f"In progress ({preset} preset): seed {seed}, {planned}"
+                f" in {done['seconds']:.0f} s"
                 f" ({done['pieces']} piece{'s' if done['pieces'] > 1 else ''} so far)."
             )
     return out
