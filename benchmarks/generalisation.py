@@ -129,9 +129,11 @@ def _described(record: dict[str, Any]) -> str:
     validation = (
         f"validation {st['validation_starts']}" if st["validation_starts"] else "no validation"
     )
+    budget = cf.get("env_step_budget", 0)
+    length = f"{budget:,} env steps" if budget else f"{cf['generations']} generations"
     return (
         f"{st['scenarios']} {st['schedule']} scenarios, {evaluation}, {validation}, "
-        f"population {cf['population_size']}"
+        f"population {cf['population_size']}, {length}"
     )
 
 
