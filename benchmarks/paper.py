@@ -225,7 +225,10 @@ NOTES: dict[str, str] = {
         " little ground: in that budget they have not learnt to walk, at or below the"
         " paper's 4.5 and NEAT's 6.75, nowhere near RL's 250. Seeds 0 and 1 took 52"
         " minutes each; seed 2 ran in two pieces (13 and 65 minutes, 78 in all) because"
-        " exploratory PPO runs shared the 2 cores with its second piece."
+        " exploratory PPO runs shared the 2 cores with its second piece. The paper preset's"
+        " seed 0 (200 x 50, 5 fixed progressive scenarios, no validation; 2 Ray workers)"
+        " took 34 minutes, 30 to 49 s a generation, and beats both: training 7.7 (the"
+        " paper 4.5), test 6.3. Seeds 1 and 2 are not run yet."
     ),
 }
 """What differs from the paper and why, under each problem's table."""
