@@ -437,7 +437,7 @@ def stepping_fitness(genomes: list[Genome]) -> Evaluation:
 
 
 def test_planned_generations_fits_the_steps_left_at_the_last_three_generations_pace() -> None:
-    from torchagent.evolution import planned_generations
+    from torchagent.adaptation import planned_generations
 
     # One generation: 100 steps (the initial population's included); 900 left at 100 each.
     assert planned_generations([100], 1000) == 10
@@ -499,7 +499,8 @@ def test_a_budgeted_run_resumed_from_a_checkpoint_equals_the_uninterrupted_one(
     first.run(3)
     path = first.save(tmp_path / "gen3.pt")
     resumed = Agent.from_state(load_checkpoint(path), stepping_fitness)
-    assert resumed.state.steps_at == first.state.steps_at and resumed.state.planned > 0
+    assert resumed.state.steps_at == first.state.steps_at
+    assert resumed.state.t_max == first.state.t_max != first.state.config.generations
     resumed.run()
     assert state_to_data(resumed.state) == state_to_data(full.state)
     assert full.state.generation > 3

@@ -87,6 +87,26 @@ def desired_diversity(d0: float, t: int, t_max: int, beta_d: float = DEFAULTS.be
     return max(0.0, d0 * (beta_d * t_max - t) / (beta_d * t_max))
 
 
+def planned_generations(steps_at: Sequence[int], budget: int, window: int = 3) -> int:
+    """Eq. 7's t_max for a run with an env-step budget: the generations done
+    (``len(steps_at)``, the env steps counted at the end of each) plus those the steps left
+    pay for at the mean pace of the last ``window`` generations (the first generation's
+    steps include the initial population's), at least one more.
+
+    Raises:
+        ValueError: no generation done, or a budget or window below 1.
+    """
+    if not steps_at or budget < 1 or window < 1:
+        raise ValueError(
+            f"need a generation done, budget >= 1, window >= 1; got {len(steps_at)} "
+            f"generations, budget {budget}, window {window}"
+        )
+    done = len(steps_at)
+    first = steps_at[-window - 1] if done > window else 0
+    pace = max(1.0, (steps_at[-1] - first) / min(window, done))
+    return done + max(1, math.ceil((budget - steps_at[-1]) / pace))
+
+
 def stepwise_desired_diversity(
     d_prev: float, t: int, t_max: int, beta_d: float = DEFAULTS.beta_d
 ) -> float:

@@ -1022,8 +1022,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--env-steps",
         type=int,
         metavar="N",
-        help="a budget of N training env steps: the run ends with the generation that "
-        "spends it, Eq. 7's schedule planned to fit (config field env_step_budget; 0: none)",
+        help="a budget of N env steps, validation's included: the run ends with the "
+        "generation that spends it, Eq. 7's schedule planned to fit (config field "
+        "env_step_budget; 0: none)",
     )
     run.add_argument("--pop-size", type=int, help="population size N")
     run.add_argument("--seed", type=int, default=0, help="the run's only seed (default 0)")

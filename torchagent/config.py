@@ -75,7 +75,7 @@ class AgentConfig:
     budget the run ends with the first generation that brings the steps to it, whatever
     ``generations`` says, and Eq. 7's t_max is re-planned after every generation as the
     generations done plus those the steps left pay for at the pace of the last three
-    (``EvolutionState.planned``). A step count, unlike a clock, gives the same run on any
+    (``EvolutionState.t_max``). A step count, unlike a clock, gives the same run on any
     machine at any load; >= 0."""
     initial_topology: Topology = "agent"
     """'agent': random hidden nodes with mean sqrt(n_I) n_O (II.B); 'minimal': none (NEAT)."""

@@ -622,9 +622,7 @@ def _after_stage2(st: EvolutionState) -> Stats:
     t0 = time.perf_counter()
     fit = st.fitness
     st.generation += 1
-    st.steps_at.append(st.all_env_steps)
-    if c.env_step_budget > 0:
-        st.planned = planned_generations(st.steps_at, c.env_step_budget)
+    st.steps_at.append(st.all_env_steps)  # the pace Eq. 7's t_max is planned from
     # The next generation's niches, and D_t of the population this generation made.
     vectors = _speciate(st)
     d_prev = st.diversity_controlled
@@ -760,26 +758,6 @@ def _stats(
     }
     st.new_evaluated = 0
     return stats
-
-
-def planned_generations(steps_at: Sequence[int], budget: int, window: int = 3) -> int:
-    """Eq. 7's t_max for a run with an env-step budget: the generations done
-    (``len(steps_at)``, the env steps counted at the end of each) plus those the steps left
-    pay for at the mean pace of the last ``window`` generations (the first generation's
-    steps include the initial population's), at least one more.
-
-    Raises:
-        ValueError: no generation done, or a budget or window below 1.
-    """
-    if not steps_at or budget < 1 or window < 1:
-        raise ValueError(
-            f"need a generation done, budget >= 1, window >= 1; got {len(steps_at)} "
-            f"generations, budget {budget}, window {window}"
-        )
-    done = len(steps_at)
-    first = steps_at[-window - 1] if done > window else 0
-    pace = max(1.0, (steps_at[-1] - first) / min(window, done))
-    return done + max(1, math.ceil((budget - steps_at[-1]) / pace))
 
 
 def _pending(st: EvolutionState) -> list[Genome]:

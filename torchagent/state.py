@@ -8,6 +8,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from torchagent import adaptation
 from torchagent.config import AgentConfig
 from torchagent.genome import Genome
 from torchagent.innovation import InnovationRegistry
@@ -53,10 +54,8 @@ class EvolutionState:
         validation_scores: the validation score of every genome of the population that has
             one, by :meth:`Genome.digest` (so that none is validated twice).
         validation_episodes, validation_env_steps: what validation cost.
-        steps_at: :attr:`all_env_steps` at the end of every generation (the pace of a run
-            with an ``env_step_budget``).
-        planned: Eq. 7's t_max as last planned from the budget (0: ``config.generations``;
-            :attr:`t_max`).
+        steps_at: :attr:`all_env_steps` at the end of every generation (the pace a run
+            with an ``env_step_budget`` plans Eq. 7's t_max from, :attr:`t_max`).
         registry: the run's innovation numbers.
         rng: the run's generator; every random draw goes through it.
         evaluations, episodes, env_steps: cost counters.
@@ -108,13 +107,16 @@ class EvolutionState:
     validation_episodes: int = 0
     validation_env_steps: int = 0
     steps_at: list[int] = field(default_factory=list)
-    planned: int = 0
 
     @property
     def t_max(self) -> int:
         """Eq. 7's planned number of generations: ``config.generations``, or with an
-        ``env_step_budget`` the plan made after the last generation."""
-        return self.planned or self.config.generations
+        ``env_step_budget`` once a generation is done, the plan from the steps so far
+        (:func:`torchagent.adaptation.planned_generations`)."""
+        budget = self.config.env_step_budget
+        if budget > 0 and self.steps_at:
+            return adaptation.planned_generations(self.steps_at, budget)
+        return self.config.generations
 
     @property
     def all_env_steps(self) -> int:
