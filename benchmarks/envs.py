@@ -6,6 +6,10 @@ backend (numpy; torch in float32 and float64 on the CPU, or on ``--device``), st
 random actions (copies that ended keep stepping, as the batched envs allow). Env-steps per
 second count every copy's step; the ratio is against the single Gymnasium env.
 
+Last, LunarLander-v3: one Gymnasium env against one of ``problems.lunar_lander``'s
+bit-identical FastLunarLander (what ``make_vector`` plays), both made by ``gymnasium.make``
+and stepped with the same random actions, resets included.
+
 Run: ``python benchmarks/envs.py [--num-envs 1000] [--seconds 1.0] [--device cpu]``.
 """
 
@@ -20,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from problems import lunar_lander
 from problems.classic_control import KNOWN_ENV_IDS, make_batched
 
 
@@ -45,7 +50,9 @@ def _rate(step: Callable[[int], None], seconds: float) -> float:
             return calls / elapsed
 
 
-def gymnasium_rate(env_id: str, seconds: float, rng: np.random.Generator) -> float:
+def gymnasium_rate(
+    env_id: str | gym.envs.registration.EnvSpec, seconds: float, rng: np.random.Generator
+) -> float:
     """Steps per second of one ``gymnasium.make(env_id)`` env."""
     env = gym.make(env_id)
     env.reset(seed=0)
@@ -119,6 +126,11 @@ def main() -> None:
                 env_id, args.num_envs, args.seconds, rng, backend, args.device, dtype
             )
             print(f"{'':<26}{label:<16}{rate:>14,.0f}{rate / base:>13.1f}")
+    # The same actions for both (a generator of its own, seeded alike).
+    base = gymnasium_rate(lunar_lander.ENV_ID, args.seconds, np.random.default_rng(1))
+    fast = gymnasium_rate(lunar_lander.spec(), args.seconds, np.random.default_rng(1))
+    print(f"{lunar_lander.ENV_ID:<26}{'gymnasium x1':<16}{base:>14,.0f}{1.0:>13.1f}")
+    print(f"{'':<26}{'FastLunarLander':<16}{fast:>14,.0f}{fast / base:>13.2f}")
 
 
 if __name__ == "__main__":

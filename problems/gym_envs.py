@@ -74,6 +74,7 @@ import numpy.typing as npt
 from gymnasium import spaces
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
 
+from problems import lunar_lander
 from problems._batch import (
     F64,
     Bools,
@@ -187,7 +188,11 @@ class GymVectorEnv:
         """Whether the copies run in worker processes (``AsyncVectorEnv``)."""
 
         # One probe env checks the spaces and the kwargs before any worker starts.
-        make = functools.partial(gymnasium.make, env_id, **self.env_kwargs)
+        # LunarLander-v3 is played by problems.lunar_lander's bit-identical, faster class.
+        made: str | gymnasium.envs.registration.EnvSpec = env_id
+        if env_id == lunar_lander.ENV_ID:
+            made = lunar_lander.spec()
+        make = functools.partial(gymnasium.make, made, **self.env_kwargs)
         try:
             probe = make()
         except TypeError as err:
