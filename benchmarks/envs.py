@@ -6,9 +6,10 @@ backend (numpy; torch in float32 and float64 on the CPU, or on ``--device``), st
 random actions (copies that ended keep stepping, as the batched envs allow). Env-steps per
 second count every copy's step; the ratio is against the single Gymnasium env.
 
-Last, LunarLander-v3: one Gymnasium env against one of ``problems.lunar_lander``'s
-bit-identical FastLunarLander (what ``make_vector`` plays), both made by ``gymnasium.make``
-and stepped with the same random actions, resets included.
+Last, LunarLander-v3 and BipedalWalker-v3: one Gymnasium env against one of the
+bit-identical classes ``make_vector`` plays (``problems.lunar_lander``'s FastLunarLander,
+``problems.bipedal_walker``'s FastBipedalWalker), both made by ``gymnasium.make`` and
+stepped with the same random actions, resets included.
 
 Run: ``python benchmarks/envs.py [--num-envs 1000] [--seconds 1.0] [--device cpu]``.
 """
@@ -24,7 +25,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from problems import lunar_lander
+from problems import bipedal_walker, lunar_lander
 from problems.classic_control import KNOWN_ENV_IDS, make_batched
 
 
@@ -126,11 +127,16 @@ def main() -> None:
                 env_id, args.num_envs, args.seconds, rng, backend, args.device, dtype
             )
             print(f"{'':<26}{label:<16}{rate:>14,.0f}{rate / base:>13.1f}")
-    # The same actions for both (a generator of its own, seeded alike).
-    base = gymnasium_rate(lunar_lander.ENV_ID, args.seconds, np.random.default_rng(1))
-    fast = gymnasium_rate(lunar_lander.spec(), args.seconds, np.random.default_rng(1))
-    print(f"{lunar_lander.ENV_ID:<26}{'gymnasium x1':<16}{base:>14,.0f}{1.0:>13.1f}")
-    print(f"{'':<26}{'FastLunarLander':<16}{fast:>14,.0f}{fast / base:>13.2f}")
+    box2d = [
+        (lunar_lander.ENV_ID, lunar_lander.spec(), "FastLunarLander"),
+        (bipedal_walker.ENV_IDS[0], bipedal_walker.spec(), "FastBipedalWalker"),
+    ]
+    for env_id, fast_spec, label in box2d:
+        # The same actions for both (a generator of its own, seeded alike).
+        base = gymnasium_rate(env_id, args.seconds, np.random.default_rng(1))
+        fast = gymnasium_rate(fast_spec, args.seconds, np.random.default_rng(1))
+        print(f"{env_id:<26}{'gymnasium x1':<16}{base:>14,.0f}{1.0:>13.1f}")
+        print(f"{'':<26}{label:<16}{fast:>14,.0f}{fast / base:>13.2f}")
 
 
 if __name__ == "__main__":

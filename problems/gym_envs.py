@@ -74,7 +74,7 @@ import numpy.typing as npt
 from gymnasium import spaces
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
 
-from problems import lunar_lander
+from problems import bipedal_walker, lunar_lander
 from problems._batch import (
     F64,
     Bools,
@@ -188,10 +188,13 @@ class GymVectorEnv:
         """Whether the copies run in worker processes (``AsyncVectorEnv``)."""
 
         # One probe env checks the spaces and the kwargs before any worker starts.
-        # LunarLander-v3 is played by problems.lunar_lander's bit-identical, faster class.
+        # LunarLander-v3 and BipedalWalker-v3 are played by bit-identical, faster classes
+        # (problems.lunar_lander, problems.bipedal_walker).
         made: str | gymnasium.envs.registration.EnvSpec = env_id
         if env_id == lunar_lander.ENV_ID:
             made = lunar_lander.spec()
+        elif env_id in bipedal_walker.ENV_IDS:
+            made = bipedal_walker.spec(env_id)
         make = functools.partial(gymnasium.make, made, **self.env_kwargs)
         try:
             probe = make()
