@@ -136,12 +136,13 @@ _BUDGET_OVERRIDES: dict[str, dict[str, Any]] = {
     # walk.
     "bipedal_walker": {"population_size": 100, "generations": 30},
     # A budget of env steps (validation's included), Eq. 7's schedule re-planned to fit it,
-    # sized to issue #12's 20 minutes on 2 cores with 2 Ray workers, not tuned: a
-    # 6 M-step run of seed 0 played 87 us a step at first and 61 us after generation 50
-    # (longer episodes), so 15 M steps take about 1 000 s. 50 generations left seeds 1 and
-    # 3 stalled; the 30-minute runs of benchmarks/hybrid.py passed 200 on validation after
-    # 130 to 240 generations (benchmarks/README.md).
-    "lunar_lander": {"env_step_budget": 15_000_000},
+    # sized to issue #12's 20 minutes on 2 cores with 2 Ray workers, not tuned: seed 1's
+    # 20 M-step run took 524 s on a quiet machine (26 us a step, problems.lunar_lander's
+    # step), so 30 M take about 800 s, with room for seeds whose landers play longer,
+    # costlier episodes (a step with a leg on the ground costs about 1.4 times one in the
+    # air). 15 M (sized on timings of a loaded machine, 61 to 87 us a step) left seed 1
+    # stalled; 50 generations left seeds 1 and 3 stalled.
+    "lunar_lander": {"env_step_budget": 30_000_000},
 }
 # Where a paper benchmark's default network differs from the library's (kept by
 # ``--preset long_run``, which only puts back the library's controllers), and why.
