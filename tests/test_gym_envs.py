@@ -157,7 +157,11 @@ def test_lunar_lander_async_matches_gymnasium(vec_factory: Any) -> None:
 
 @pytest.mark.parametrize(
     ("env_id", "env_kwargs"),
-    [("LunarLander-v3", {"continuous": True}), ("MountainCarContinuous-v0", None)],
+    [
+        ("LunarLander-v3", {"continuous": True}),
+        ("MountainCarContinuous-v0", None),
+        ("BipedalWalker-v3", None),  # played by problems.bipedal_walker's class
+    ],
 )
 def test_box_actions_match_gymnasium(
     vec_factory: Any, env_id: str, env_kwargs: dict[str, Any] | None
