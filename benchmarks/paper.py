@@ -226,10 +226,13 @@ NOTES: dict[str, str] = {
         " little ground: in that budget they have not learnt to walk, at or below the"
         " paper's 4.5 and NEAT's 6.75, nowhere near RL's 250. Seeds 0 and 1 took 52"
         " minutes each; seed 2 ran in two pieces (13 and 65 minutes, 78 in all) because"
-        " exploratory PPO runs shared the 2 cores with its second piece. The paper preset's"
-        " seed 0 (200 x 50, 5 fixed progressive scenarios, no validation; 2 Ray workers)"
-        " took 34 minutes, 30 to 49 s a generation, and beats both: training 7.7 (the"
-        " paper 4.5), test 6.3. Seeds 1 and 2 are not run yet."
+        " exploratory PPO runs shared the 2 cores with its second piece. The paper preset"
+        " (200 x 50, 5 fixed progressive scenarios, no validation; 2 Ray workers) beats"
+        " both: seeds 0-2 training 7.7, 7.1, 7.5 (the paper 4.5 +- 0.25), test 6.3, 7.0,"
+        " 7.5. Seed 0 took 34 minutes on a loaded machine; seed 1 ran in two pieces (21"
+        " minutes, then 5 on a quiet machine with problems.bipedal_walker's step); seed 2"
+        " took 13 minutes (quiet, the same step), so the default's budget was sized on"
+        " inflated timings too."
     ),
 }
 """What differs from the paper and why, under each problem's table."""
