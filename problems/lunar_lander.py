@@ -1,15 +1,16 @@
 """Gymnasium's LunarLander with a faster ``step``, equal to the original bit for bit.
 
-A LunarLander step costs about 40 us here, and only about 15 of them are Box2D's
-``world.Step``; the rest is Python: an ``action_space.contains`` check (numpy dtype tests,
-about 6 us), a list comprehension for the two dispersion draws, repeated SWIG property
-reads of the lander's angle and position, a list built, asserted and turned into an
-array, and numpy's ``sqrt`` on Python floats. :class:`FastLunarLander` is the same env with
-a ``step`` that does the same arithmetic in the same order on the same values, without
-that overhead (about 29 us a step with its resets, against 39). ``make_vector`` plays
-``LunarLander-v3`` with it (:func:`spec`), and ``tests/test_lunar_lander.py`` checks it
-against Gymnasium's own class over crashes, landings, flights out of bounds and the time
-limit.
+Profiled over 8 generations, a LunarLander step took 41 us (cProfile's overhead
+included), 17 of them in Box2D's ``world.Step``; the rest is Python: an
+``action_space.contains`` check (numpy dtype tests, 6 us), a list comprehension for the
+two dispersion draws, repeated SWIG property reads of the lander's angle and position, a
+list built, asserted and turned into an array, and numpy's ``sqrt`` on Python floats.
+:class:`FastLunarLander` is the same env with a ``step`` that does the same arithmetic
+in the same order on the same values, without that overhead (1.26 times as many random
+steps a second, resets included: ``benchmarks/envs.py``; about 10 % off a LunarLander
+generation). ``make_vector`` plays ``LunarLander-v3`` with it (:func:`spec`), and
+``tests/test_lunar_lander.py`` checks it against Gymnasium's own class over crashes,
+landings, flights out of bounds and the time limit.
 
 Only the discrete action space without wind and without rendering takes the fast path;
 the continuous actions, the wind and turbulence, a render mode and any action that is not
