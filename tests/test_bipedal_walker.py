@@ -4,8 +4,8 @@ Both are made by ``gymnasium.make`` (wrappers and time limit included) and drive
 same actions from the same seeds; every observation, reward and flag must be equal, and
 the reward's dtype too (NumPy 2 computes the torque cost of a float32 action in float32).
 The policies reach the ways an episode ends: random actions fall (-100), Gymnasium's
-heuristic walks to the end of the terrain, and a short time limit stops a walker that
-stands. Actions go past the bounds so that the clipping is exercised, in float32 (what
+heuristic walks until a time limit of 300 steps, and walkers moved near the end of the
+terrain walk off it. Actions go past the bounds so that the clipping is exercised, in float32 (what
 ``make_vector`` gives) and float64.
 """
 
@@ -18,6 +18,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import pytest
+from _box2d import Log, Policy, assert_same, play
 from gymnasium.envs.box2d.bipedal_walker import BipedalWalker, BipedalWalkerHeuristics
 
 from problems import bipedal_walker
@@ -26,65 +27,35 @@ from problems.gym_envs import make_vector
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning", "ignore::DeprecationWarning")
 
-Policy = Callable[[np.ndarray, np.random.Generator], np.ndarray]
-
 
 def _random(dtype: type) -> Callable[[], Policy]:
-    return lambda: lambda obs, rng: rng.uniform(-1.3, 1.3, 4).astype(dtype)
+    return lambda: lambda env, obs, t, rng: rng.uniform(-1.3, 1.3, 4).astype(dtype)
 
 
 def _heuristic() -> Policy:
     """Gymnasium's walking heuristic (a fresh one for each env: it keeps a state)."""
     walker = BipedalWalkerHeuristics()
-    return lambda obs, rng: np.clip(walker.step_heuristic(obs), -1, 1).astype(np.float32)
+    return lambda env, obs, t, rng: np.clip(walker.step_heuristic(obs), -1, 1).astype(np.float32)
 
 
-class _Log:
-    def __init__(self) -> None:
-        self.obs: list[np.ndarray] = []
-        self.rewards: list[Any] = []
-        self.flags: list[tuple[bool, bool]] = []
-
-    def endings(self) -> Counter[str]:
-        out: Counter[str] = Counter()
-        for r, (te, tr) in zip(self.rewards, self.flags, strict=True):
-            if tr:
-                out["time limit"] += 1
-            elif te and r == -100:
-                out["fell"] += 1
-            elif te:
-                out["finished"] += 1
-        return out
+def _endings(log: Log) -> Counter[str]:
+    out: Counter[str] = Counter()
+    for r, (te, tr) in zip(log.rewards, log.flags, strict=True):
+        if tr:
+            out["time limit"] += 1
+        elif te and r == -100:
+            out["fell"] += 1
+        elif te:
+            out["finished"] += 1
+    return out
 
 
-def _play(
-    make: Callable[[], Any], policy: Policy, seed: int, episodes: int, steps: int = 2000
-) -> _Log:
-    env = make()
-    rng = np.random.default_rng(seed)
-    log = _Log()
-    try:
-        for e in range(episodes):
-            obs, _ = env.reset(seed=seed * 100 + e)
-            log.obs.append(obs)
-            for _ in range(steps):
-                obs, r, te, tr, _ = env.step(policy(obs, rng))
-                log.obs.append(obs)
-                log.rewards.append(r)
-                log.flags.append((te, tr))
-                if te or tr:
-                    break
-    finally:
-        env.close()
-    return log
+def _original(**kwargs: Any) -> Callable[[], Any]:
+    return lambda: gym.make("BipedalWalker-v3", **kwargs)
 
 
-def _assert_same(got: _Log, want: _Log, what: str) -> None:
-    assert len(got.obs) == len(want.obs), f"{what}: episode lengths differ"
-    np.testing.assert_array_equal(np.stack(got.obs), np.stack(want.obs), err_msg=what)
-    assert got.flags == want.flags, f"{what}: flags differ"
-    for t, (g, w) in enumerate(zip(got.rewards, want.rewards, strict=True)):
-        assert g == w and np.asarray(g).dtype == np.asarray(w).dtype, (what, t, g, w)
+def _fast(**kwargs: Any) -> Callable[[], Any]:
+    return lambda: gym.make(bipedal_walker.spec(), **kwargs)
 
 
 @pytest.mark.parametrize(
@@ -101,43 +72,30 @@ def test_fast_step_equals_gymnasium(
 ) -> None:
     endings: Counter[str] = Counter()
     for seed in range(3):
-        want = _play(lambda: gym.make("BipedalWalker-v3", **kwargs), policy(), seed, 2)
-        got = _play(lambda: gym.make(bipedal_walker.spec(), **kwargs), policy(), seed, 2)
-        _assert_same(got, want, f"{ending}, seed {seed}")
-        endings += want.endings()
+        want = play(_original(**kwargs), policy(), seed, 2)
+        got = play(_fast(**kwargs), policy(), seed, 2)
+        assert_same(got, want, f"{ending}, seed {seed}", reward_dtype=True)
+        endings += _endings(want)
     assert endings[ending] >= 3, (ending, endings)
 
 
 def test_walking_off_the_end_of_the_terrain_is_gymnasiums() -> None:
     # Both envs' walkers are moved near the end, so that the finish is a few steps away.
-    def near_the_end(make: Callable[[], Any]) -> _Log:
-        env = make()
-        log = _Log()
-        policy = _heuristic()
-        obs, _ = env.reset(seed=4)
-        for t in range(400):
-            if t == 50:
-                hull = env.unwrapped.hull
-                for body in [hull, *env.unwrapped.legs]:
-                    body.position = (body.position[0] + 95.0, body.position[1])
-            obs, r, te, tr, _ = env.step(policy(obs, np.random.default_rng(0)))
-            log.obs.append(obs)
-            log.rewards.append(r)
-            log.flags.append((te, tr))
-            if te or tr:
-                break
-        env.close()
-        return log
+    def move(env: Any, t: int) -> None:
+        if t == 50:
+            for body in [env.unwrapped.hull, *env.unwrapped.legs]:
+                body.position = (body.position[0] + 95.0, body.position[1])
 
-    want = near_the_end(lambda: gym.make("BipedalWalker-v3"))
-    _assert_same(near_the_end(lambda: gym.make(bipedal_walker.spec())), want, "the end")
-    assert want.endings()["finished"] == 1, want.endings()
+    want = play(_original(), _heuristic(), 4, 1, before_step=move)
+    got = play(_fast(), _heuristic(), 4, 1, before_step=move)
+    assert_same(got, want, "the end", reward_dtype=True)
+    assert _endings(want)["finished"] == 1, _endings(want)
 
 
 def test_other_actions_are_gymnasiums() -> None:
-    # reset's own first step is an int vector; a list and a render mode take the same path.
+    # reset's own first step is an int vector; a list takes Gymnasium's path too.
     for action in ([0.5, -0.5, 1.5, -2.0], np.array([1, 0, -1, 0])):
-        got, want = gym.make(bipedal_walker.spec()), gym.make("BipedalWalker-v3")
+        got, want = _fast()(), _original()()
         got.reset(seed=3), want.reset(seed=3)
         g, w = got.step(action), want.step(action)
         np.testing.assert_array_equal(g[0], w[0])

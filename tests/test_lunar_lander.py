@@ -16,6 +16,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import pytest
+from _box2d import Log, Policy, assert_same, play
 from gymnasium.envs.box2d.lunar_lander import LunarLander, heuristic
 
 from problems import lunar_lander
@@ -23,8 +24,6 @@ from problems.gym_envs import make_vector
 from problems.lunar_lander import FastLunarLander
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning", "ignore::DeprecationWarning")
-
-Policy = Callable[[Any, np.ndarray, int, np.random.Generator], Any]
 
 
 def _heuristic(env: Any, obs: np.ndarray, t: int, rng: np.random.Generator) -> Any:
@@ -39,58 +38,18 @@ def _side(env: Any, obs: np.ndarray, t: int, rng: np.random.Generator) -> Any:
     return 2 if t % 2 else 1  # a Python int, the type a single env is usually given
 
 
-class _Log:
-    """What an env gave over some episodes: each reset's observation, then each step's
-    observation, reward and (terminated, truncated)."""
-
-    def __init__(self) -> None:
-        self.resets: list[np.ndarray] = []
-        self.obs: list[np.ndarray] = []
-        self.rewards: list[float] = []
-        self.flags: list[tuple[bool, bool]] = []
-
-    def endings(self) -> Counter[str]:
-        out: Counter[str] = Counter()
-        for obs, r, (te, tr) in zip(self.obs, self.rewards, self.flags, strict=True):
-            if tr:
-                out["time limit"] += 1
-            elif te and r == 100:
-                out["landed"] += 1
-            elif te and abs(obs[0]) >= 1.0:
-                out["out of bounds"] += 1
-            elif te:
-                out["crashed"] += 1
-        return out
-
-
-def _play(make: Callable[[], Any], policy: Policy, seed: int, episodes: int) -> _Log:
-    env = make()
-    rng = np.random.default_rng(seed)
-    log = _Log()
-    try:
-        for e in range(episodes):
-            obs, _ = env.reset(seed=seed * 100 + e)
-            log.resets.append(obs)
-            for t in range(2000):
-                obs, r, te, tr, _ = env.step(policy(env, obs, t, rng))
-                log.obs.append(obs)
-                log.rewards.append(r)
-                log.flags.append((te, tr))
-                if te or tr:
-                    break
-    finally:
-        env.close()
-    return log
-
-
-def _assert_same(got: _Log, want: _Log, what: str) -> None:
-    assert len(got.obs) == len(want.obs), f"{what}: episode lengths differ"
-    for name in ("resets", "obs"):
-        for t, (g, w) in enumerate(zip(getattr(got, name), getattr(want, name), strict=True)):
-            np.testing.assert_array_equal(g, w, err_msg=f"{what}: {name} {t}")
-            assert g.dtype == w.dtype == np.float32
-    assert got.rewards == want.rewards, f"{what}: rewards differ"
-    assert got.flags == want.flags, f"{what}: flags differ"
+def _endings(log: Log) -> Counter[str]:
+    out: Counter[str] = Counter()
+    for obs, r, (te, tr) in zip(log.obs, log.rewards, log.flags, strict=True):
+        if tr:
+            out["time limit"] += 1
+        elif te and r == 100:
+            out["landed"] += 1
+        elif te and abs(obs[0]) >= 1.0:
+            out["out of bounds"] += 1
+        elif te:
+            out["crashed"] += 1
+    return out
 
 
 def _original(**kwargs: Any) -> Callable[[], Any]:
@@ -114,9 +73,11 @@ def _fast(**kwargs: Any) -> Callable[[], Any]:
 def test_fast_step_equals_gymnasium(policy: Policy, kwargs: dict[str, Any], ending: str) -> None:
     endings: Counter[str] = Counter()
     for seed in range(3):
-        want = _play(_original(**kwargs), policy, seed, 3)
-        _assert_same(_play(_fast(**kwargs), policy, seed, 3), want, f"{ending}, seed {seed}")
-        endings += want.endings()
+        want = play(_original(**kwargs), policy, seed, 3)
+        got = play(_fast(**kwargs), policy, seed, 3)
+        # Gymnasium's reward is np.float64 (np.sqrt of a float), the fast one a float.
+        assert_same(got, want, f"{ending}, seed {seed}", reward_dtype=False)
+        endings += _endings(want)
     # The policy reaches the ending it is there for (else this test would check less).
     assert endings[ending] >= 3, (ending, endings)
 
@@ -131,9 +92,8 @@ def test_other_settings_are_gymnasiums(kwargs: dict[str, Any]) -> None:
             return rng.uniform(-1.5, 1.5, 2).astype(np.float32)
         return np.int64(rng.integers(4))
 
-    _assert_same(
-        _play(_fast(**kwargs), policy, 5, 2), _play(_original(**kwargs), policy, 5, 2), str(kwargs)
-    )
+    got, want = play(_fast(**kwargs), policy, 5, 2), play(_original(**kwargs), policy, 5, 2)
+    assert_same(got, want, str(kwargs), reward_dtype=True)
 
 
 def test_bad_actions_fail_as_in_gymnasium() -> None:
