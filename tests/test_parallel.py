@@ -40,6 +40,7 @@ from torchagent.parallel import (  # noqa: E402
     RayExecutor,
     chunk_indices,
     pack,
+    split,
     unpack,
 )
 
@@ -145,6 +146,47 @@ def test_chunk_indices_deal_every_index_once_round_robin() -> None:
     assert max(map(len, parts)) - min(map(len, parts)) <= 1
     with pytest.raises(ValueError, match="chunks >= 1"):
         chunk_indices(5, 0)
+
+
+def _cells(chunks: list[tuple[list[int], list[int]]]) -> list[tuple[int, int]]:
+    return sorted((g, s) for rows, cols in chunks for g in rows for s in cols)
+
+
+def test_split_deals_the_genomes_or_when_too_few_the_seeds() -> None:
+    every = [(g, s) for g in range(3) for s in range(20)]
+    # 3 genomes on 20 validation starts, 2 workers: 3 x 10 rows each, not 2 x 20 and 1 x 20
+    chunks = split(3, 20, 2)
+    assert chunks == [([0, 1, 2], list(range(0, 20, 2))), ([0, 1, 2], list(range(1, 20, 2)))]
+    assert _cells(chunks) == every
+    assert split(1, 100, 4) == [([0], list(range(i, 100, 4))) for i in range(4)]
+    # enough genomes, one seed, or no gain from the seeds: the genomes are dealt
+    assert split(181, 5, 2) == [
+        (list(range(0, 181, 2)), [0, 1, 2, 3, 4]),
+        (list(range(1, 181, 2)), [0, 1, 2, 3, 4]),
+    ]
+    assert split(3, 1, 2) == [([0, 2], [0]), ([1], [0])]
+    assert split(2, 5, 2) == [([0], [0, 1, 2, 3, 4]), ([1], [0, 1, 2, 3, 4])]
+    assert split(0, 4, 2) == []
+    for n, e, k in [(5, 7, 3), (3, 2, 2), (7, 3, 4), (1, 1, 8), (9, 9, 5)]:
+        chunks = split(n, e, k)
+        assert len(chunks) <= k
+        assert _cells(chunks) == [(g, s) for g in range(n) for s in range(e)], (n, e, k)
+    with pytest.raises(ValueError, match="e >= 1"):
+        split(3, 0, 2)
+    with pytest.raises(ValueError, match="chunks >= 1"):
+        split(3, 2, 0)
+
+
+def test_a_failed_chunk_is_named_by_its_genomes_or_its_seeds() -> None:
+    from torchagent.parallel.ray_executor import _describe
+
+    seeds = [11, 12, 13, 14]
+    assert _describe(split(1, 4, 2), 1, 1, seeds) == (
+        "all 1 genomes; seeds [12, 14], every 2th of [11, 12, 13, 14]"
+    )
+    assert _describe(split(6, 4, 2), 1, 6, seeds) == (
+        "genomes 1, 3, ... of 6: every 2th from 1, 3 genomes; seeds [11, 12, 13, 14]"
+    )
 
 
 @pytest.mark.parametrize(
@@ -344,10 +386,17 @@ def test_an_executor_uses_a_ray_the_user_started_and_leaves_it_running(cluster: 
         with RayExecutor() as executor:  # no count: every CPU of the cluster
             out = executor.play(problem, genomes, [4, 5])
             assert executor.workers == 2 and len(set(executor.worker_pids())) == 2
+            # Too few genomes to deal: the seeds are dealt instead (split's rule).
+            few = executor.play(problem, genomes[:3], list(range(20, 40)))
+            one = executor.play(problem, genomes[:1], list(range(40, 47)))
         assert ray.is_initialized()  # the user's connection is the user's to close
     finally:
         ray.shutdown()
     np.testing.assert_array_equal(out.returns, problem.play_chunk(genomes, [4, 5]).returns)
+    for got, (g, seeds) in ((few, (3, range(20, 40))), (one, (1, range(40, 47)))):
+        whole = problem.play_chunk(genomes[:g], list(seeds))
+        np.testing.assert_array_equal(got.returns, whole.returns)
+        np.testing.assert_array_equal(got.steps, whole.steps)
 
 
 class _KillOnce(EpisodicProblem):

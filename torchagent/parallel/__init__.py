@@ -15,6 +15,7 @@ from torchagent.parallel.executor import (
     InProcess,
     Playable,
     chunk_indices,
+    split,
 )
 from torchagent.parallel.packing import PackedGenomes, pack, unpack
 from torchagent.parallel.ray_executor import RayExecutor, WorkerError
@@ -27,6 +28,7 @@ __all__ = [
     "RayExecutor",
     "WorkerError",
     "chunk_indices",
+    "split",
     "pack",
     "unpack",
 ]

@@ -76,3 +76,28 @@ def chunk_indices(n: int, chunks: int) -> list[list[int]]:
         raise ValueError(f"need n >= 0 and chunks >= 1, got n={n}, chunks={chunks}")
     k = min(n, chunks)
     return [list(range(i, n, k)) for i in range(k)]
+
+
+def split(n: int, e: int, chunks: int) -> list[tuple[list[int], list[int]]]:
+    """The chunks an executor plays ``n`` genomes on ``e`` seeds in, at most ``chunks``:
+    ``(genome indices, seed indices)`` pairs whose rows cover every (genome, seed) once.
+
+    The genomes are dealt (:func:`chunk_indices`, every chunk on every seed), unless they
+    are too few to deal evenly, fewer than two a chunk, and dealing the seeds instead
+    (every chunk with every genome) makes the largest chunk smaller: the validation of 3
+    genomes on 20 starts goes to 2 workers as 3 x 10 and 3 x 10 rows, not 2 x 20 and 1 x 20
+    (BipedalWalker's validation episodes last up to 1 600 steps), and a champion's test
+    on 100 starts is shared at all.
+
+    Raises:
+        ValueError: ``n < 0``, ``e < 1`` or ``chunks < 1``.
+    """
+    if e < 1:
+        raise ValueError(f"need e >= 1 seeds, got e={e}")
+    by_genome = chunk_indices(n, chunks)
+    if n == 0 or n >= 2 * chunks or e == 1:
+        return [(rows, list(range(e))) for rows in by_genome]
+    by_seed = chunk_indices(e, chunks)
+    if n * len(by_seed[0]) < len(by_genome[0]) * e:
+        return [(list(range(n)), cols) for cols in by_seed]
+    return [(rows, list(range(e))) for rows in by_genome]

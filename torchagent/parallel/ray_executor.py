@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from torchagent.parallel.executor import Playable, chunk_indices
+from torchagent.parallel.executor import Playable, split
 from torchagent.parallel.packing import PackedGenomes, pack, unpack
 
 if TYPE_CHECKING:
@@ -260,18 +260,23 @@ class RayExecutor:
         n, e = len(genomes), len(seeds)
         if n == 0:
             return Rollout(np.zeros(0), np.zeros(0, dtype=np.int64))
-        parts = chunk_indices(n, len(self._actors) * self.chunks_per_worker)
         seed_list = [int(s) for s in seeds]
-        results: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(parts)
+        chunks = split(n, e, len(self._actors) * self.chunks_per_worker)
+        every_genome = chunks[0][0] == list(range(n))
+        packed_all = pack(genomes) if every_genome else None  # the same for every chunk
+        results: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(chunks)
         free = list(range(len(self._actors)))
         pending: dict[Any, tuple[int, int]] = {}
         todo = 0
         try:
-            while todo < len(parts) or pending:
-                while free and todo < len(parts):
+            while todo < len(chunks) or pending:
+                while free and todo < len(chunks):
                     w = free.pop(0)
-                    chunk = [genomes[j] for j in parts[todo]]
-                    ref = self._actors[w].play.remote(pack(chunk), seed_list)
+                    rows, cols = chunks[todo]
+                    packed = (
+                        packed_all if packed_all is not None else pack([genomes[j] for j in rows])
+                    )
+                    ref = self._actors[w].play.remote(packed, [seed_list[j] for j in cols])
                     pending[ref] = (todo, w)
                     todo += 1
                 done, _ = ray.wait(list(pending), num_returns=1)
@@ -280,13 +285,11 @@ class RayExecutor:
                     try:
                         results[i] = ray.get(ref)
                     except (ray.exceptions.RayTaskError, ray.exceptions.RayActorError) as err:
-                        k = len(parts)
                         cause = getattr(err, "cause", None) or err
                         raise WorkerError(
                             f"problem {getattr(problem, 'name', problem)!r}: chunk {i} of "
-                            f"{k} (genomes {i}, {i + k}, ... of {n}: every {k}th from {i}, "
-                            f"{len(parts[i])} genomes; seeds {seed_list}) failed in a Ray "
-                            f"worker: {type(cause).__name__}: {cause}"
+                            f"{len(chunks)} ({_describe(chunks, i, n, seed_list)}) failed in "
+                            f"a Ray worker: {type(cause).__name__}: {cause}"
                         ) from err
                     free.append(w)
         finally:
@@ -294,15 +297,29 @@ class RayExecutor:
                 ray.cancel(ref)
         returns: np.ndarray = np.empty((n, e))
         steps: np.ndarray = np.empty((n, e), dtype=np.int64)
-        for idx, result in zip(parts, results, strict=True):
+        for (rows, cols), result in zip(chunks, results, strict=True):
             assert result is not None
             r, st = result
-            if r.shape != (len(idx) * e,) or st.shape != r.shape:
+            if r.shape != (len(rows) * len(cols),) or st.shape != r.shape:
                 raise WorkerError(
                     f"problem {getattr(problem, 'name', problem)!r}: a worker returned "
-                    f"{r.shape[0]} rows for {len(idx)} genomes x {e} seeds"
+                    f"{r.shape[0]} rows for {len(rows)} genomes x {len(cols)} seeds"
                 )
-            returns[idx] = r.reshape(len(idx), e)
-            steps[idx] = st.reshape(len(idx), e)
+            at = np.ix_(rows, cols)
+            returns[at] = r.reshape(len(rows), len(cols))
+            steps[at] = st.reshape(len(rows), len(cols))
         returns, steps = returns.reshape(-1), steps.reshape(-1)
         return Rollout(returns, steps)
+
+
+def _describe(chunks: list[tuple[list[int], list[int]]], i: int, n: int, seeds: list[int]) -> str:
+    """Chunk ``i`` of :func:`~torchagent.parallel.executor.split`'s, in words."""
+    rows, cols = chunks[i]
+    chosen = [seeds[j] for j in cols]
+    if len(rows) == n and len(chunks) > 1 and len(cols) < len(seeds):  # the seeds were dealt
+        return f"all {n} genomes; seeds {chosen}, every {len(chunks)}th of {seeds}"
+    k = len(chunks)
+    return (
+        f"genomes {i}, {i + k}, ... of {n}: every {k}th from {i}, {len(rows)} genomes; "
+        f"seeds {chosen}"
+    )
