@@ -104,9 +104,20 @@ _PAPER_OVERRIDES: dict[str, dict[str, Any]] = {
     # few rows each, and the numpy MountainCarContinuous step costs 128 us a call on 50
     # rows against 200 us on 250 (benchmarks/README.md).
     "mountain_car": {"progressive": False},
-    # 20 validation starts: 3 genomes a generation on 50 starts of up to 1 600 steps were a
-    # quarter of a generation's cost (see _BUDGET_OVERRIDES).
-    "bipedal_walker": {"validation_starts": 20},
+    # The paper's evaluation (Eq. 13 on 5 fixed scenarios, against the previous best),
+    # with the champion chosen on 20 validation starts: at 200 genomes and about 8.5 M env
+    # steps it scored 6.3, 7.0, 7.5 on the test starts (the paper preset, seeds 0-2)
+    # against 1.9, 3.9, 3.9 for 5 fresh scenarios a generation at 100 genomes and 7.2 M
+    # steps (the default before), and 8.29, 6.29, 6.55 with the budget below (the
+    # population and the schedule changed together, so the comparison does not separate
+    # them). 20 validation starts, not 50: 3 genomes a generation on 50 starts of up to
+    # 1 600 steps were a quarter of a generation's cost.
+    "bipedal_walker": {
+        "schedule": "fixed",
+        "progress_reference": "previous_best",
+        "progress_threshold_negative": 1.2,
+        "validation_starts": 20,
+    },
     # Raw observations: LunarLander's bounds (+-10 for the velocities, +-2 pi for the
     # angle) are far wider than its values, so scaling them to [-1, 1] shrinks most
     # inputs to ~0.1 (benchmarks/README.md has the figures).
@@ -128,13 +139,15 @@ _CONFIG_OVERRIDES: dict[str, dict[str, Any]] = {
 # Where a paper benchmark's default budget differs from the paper's population and
 # generations (kept by ``--preset long_run``), and why.
 _BUDGET_OVERRIDES: dict[str, dict[str, Any]] = {
-    # Sized to issue #12's 60 minutes on 2 cores (2 Ray workers), from a measured run, not
-    # tuned: at the paper's 200 genomes (5 progressive fresh scenarios, 50 validation
-    # starts) a generation took about 3 minutes (8 in 24), so 50 would take 2.5 hours.
-    # Half the population and 30 generations with 20 validation starts (below) cost about
-    # 90 s a generation early on, leaving room for the longer episodes of walkers that
-    # walk.
-    "bipedal_walker": {"population_size": 100, "generations": 30},
+    # A budget of env steps (validation's included) at the paper's 200 genomes, sized to
+    # issue #12's 60 minutes on 2 cores with 2 Ray workers, not tuned: the paper preset's
+    # seed 2 played 8.7 M steps in 788 s on a quiet machine (90 us a step,
+    # problems.bipedal_walker's step), so 25 M take about 40 minutes, with room for walkers
+    # that walk (costlier steps) and bigger networks late in the run. Seeds 0-2 took
+    # 2 259, 2 159 and 2 077 s. (100 genomes and 30
+    # generations, the default before, were sized on a loaded machine's timings: 3 121 s
+    # there, 716 s on a quiet one for the same run.)
+    "bipedal_walker": {"env_step_budget": 25_000_000},
     # A budget of env steps (validation's included), Eq. 7's schedule re-planned to fit it,
     # sized to issue #12's 20 minutes on 2 cores with 2 Ray workers, not tuned: seed 1's
     # 20 M-step run took 524 s on a quiet machine (26 us a step, problems.lunar_lander's
