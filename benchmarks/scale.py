@@ -3,9 +3,11 @@
 1. Ray overhead: Acrobot-v1 generations at population 200 (every genome on the same 5
    scenarios) in process and on 1 Ray worker, warm (after a first generation), seconds per
    generation and the overhead in percent (target <= 10 %).
-2. Workers: one generation of LunarLander-v3 and of BipedalWalker-v3 at population 200
-   (their registry evaluation settings), on 1 and on 2 workers, from the same state, with
-   the speed-up (target >= 1.7x on 2 cores). The fitnesses are asserted equal.
+2. Workers: one whole generation (both stages and the validation) of LunarLander-v3 and
+   of BipedalWalker-v3 at population 200 (their registry settings), on 1 and on 2 workers,
+   from the same state, with the speed-up (target >= 1.7x on 2 cores): the first
+   generation, and a later one of seed 0's run (``--later NAME=G``: generation G + 1, from
+   a checkpoint reached on 2 workers). The populations are asserted equal.
 3. Threads: Acrobot's full generation (as 1.) in process with 1 and 2 threads, and the
    speed-up (target >= 1.6x); fitnesses asserted equal.
 4. Kernel cache: the first generation of a fresh process (Acrobot, as 1.) with an empty
@@ -39,6 +41,7 @@ from torchagent.evaluation import EpisodicProblem
 from torchagent.evolution import Agent
 from torchagent.genome import Genome
 from torchagent.parallel import RayExecutor
+from torchagent.parallel.executor import InProcess
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
@@ -69,30 +72,31 @@ def _acrobot(threads: int = 1) -> tuple[EpisodicProblem, AgentConfig]:
     return problem, AgentConfig.from_dict({**spec.config, "population_size": 200})
 
 
-def _paired(a: Agent, b: Agent, generations: int) -> tuple[float, float]:
-    """Median seconds per generation of two agents of the same run (same seed, config and
-    problem settings, so the same genomes each generation), stepped alternately so that
-    this shared machine's drifts hit both alike; their fitnesses are asserted equal."""
-    a.step()  # compile, start workers
-    b.step()
-    ta, tb = [], []
+def _alternate(agents: list[Agent], generations: int) -> list[float]:
+    """Median seconds per generation of agents of the same run (same seed, config and
+    problem settings, so the same genomes each generation), stepped in turn so that this
+    shared machine's drifts hit them alike; their fitnesses are asserted equal."""
+    for agent in agents:
+        agent.step()  # compile, start workers
+    times: list[list[float]] = [[] for _ in agents]
     for _ in range(generations):
-        for agent, times in ((a, ta), (b, tb)):
+        for agent, took in zip(agents, times, strict=True):
             start = time.perf_counter()
             agent.step()
-            times.append(time.perf_counter() - start)
-        assert a.state.champion == b.state.champion, "the two runs differ"
-        assert [g.fitness for g in a.state.genomes] == [g.fitness for g in b.state.genomes]
-    return float(np.median(ta)), float(np.median(tb))
+            took.append(time.perf_counter() - start)
+        first = agents[0].state
+        for agent in agents[1:]:
+            assert agent.state.champion == first.champion, "the runs differ"
+            fitness = [g.fitness for g in agent.state.genomes]
+            assert fitness == [g.fitness for g in first.genomes], "the runs differ"
+    return [float(np.median(t)) for t in times]
 
 
 def ray_overhead(generations: int) -> None:
     say("## 1. Ray overhead, Acrobot-v1, population 200, 5 scenarios (seconds per generation)")
-    problem, config = _acrobot()
-    plain = Agent(problem, config, seed=0)
-    problem, config = _acrobot()
+    plain = Agent(*_acrobot(), seed=0)
     with RayExecutor(1) as ex:
-        t_plain, t_ray = _paired(plain, Agent(problem, config, seed=0, executor=ex), generations)
+        t_plain, t_ray = _alternate([plain, Agent(*_acrobot(), seed=0, executor=ex)], generations)
     say(
         f"in process {t_plain:.3f} s; 1 Ray worker {t_ray:.3f} s; overhead "
         f"{100 * (t_ray / t_plain - 1):+.1f} % (medians over {generations} generations, "
@@ -114,36 +118,67 @@ REPEATS = {"lunar_lander": 3, "bipedal_walker": 1}
 seconds, where this shared machine's noise is tens of percent; BipedalWalker's is a minute."""
 
 
-def workers(names: list[str]) -> None:
-    say("## 2. Workers: the first generation's evaluation at population 200 (seconds)")
+def _timed_generation(
+    problem: EpisodicProblem, start: Path | AgentConfig, warm: list[Genome], repeats: int
+) -> tuple[dict[int, float], int]:
+    """The best of ``repeats`` timings of one whole generation (both stages and the
+    validation) on 1 and on 2 workers, from the same state each time: a checkpoint, or a
+    config for a new run of seed 0. The resulting populations are asserted equal."""
+    times: dict[int, float] = {}
+    after: dict[int, list[float | None]] = {}
+    steps = 0
+    for n in (1, 2):
+        with RayExecutor(n) as ex:
+            for r in range(repeats):
+                if isinstance(start, Path):
+                    agent = Agent.resume(start, problem, executor=ex)
+                else:
+                    agent = Agent(problem, start, seed=0, executor=ex)
+                if r == 0:  # workers up, kernels compiled
+                    ex.play(problem, warm[:n], [1])
+                before = agent.state.all_env_steps
+                began = time.perf_counter()
+                agent.step()
+                times[n] = min(times.get(n, np.inf), time.perf_counter() - began)
+                after[n] = [g.fitness for g in agent.state.genomes]
+                steps = agent.state.all_env_steps - before
+        problem.executor = InProcess()
+    assert after[1] == after[2], f"{problem.name}: 2 workers gave other fitnesses than 1"
+    return times, steps
+
+
+def workers(names: list[str], later: dict[str, int]) -> None:
+    say("## 2. Workers: a whole generation at population 200, 2 workers against 1 (seconds)")
     for name in names:
-        problem, config, genomes = _box2d_state(name)
-        times: dict[int, float] = {}
-        fitness: dict[int, list[float]] = {}
-        steps = 0
-        for n in (1, 2):
-            with RayExecutor(n) as ex:
-                problem.executor = ex
-                ex.play(problem, genomes[:n], [1])  # workers up, kernels compiled
-                for _ in range(REPEATS.get(name, 1)):
-                    start = time.perf_counter()
-                    ev = problem.evaluate(genomes, np.random.default_rng(0), {})
-                    times[n] = min(times.get(n, np.inf), time.perf_counter() - start)
-                    fitness[n] = list(ev.fitness)
-                    steps = ev.env_steps
-        assert fitness[1] == fitness[2], f"{name}: 2 workers gave other fitnesses than 1"
+        problem, config, warm = _box2d_state(name)
+        repeats = REPEATS.get(name, 1)
+        times, steps = _timed_generation(problem, config, warm, repeats)
         say(
-            f"{name}: 1 worker {times[1]:.1f} s, 2 workers {times[2]:.1f} s, speed-up "
-            f"{times[1] / times[2]:.2f}x ({steps} env steps, {steps / times[1]:.0f} steps/s "
-            f"on 1 worker; best of {REPEATS.get(name, 1)})"
+            f"{name}, the first generation: 1 worker {times[1]:.1f} s, 2 workers "
+            f"{times[2]:.1f} s, speed-up {times[1] / times[2]:.2f}x ({steps} env steps, "
+            f"{steps / times[1]:.0f} steps/s on 1 worker; best of {repeats})"
         )
+        if later.get(name):
+            g = later[name]
+            with tempfile.TemporaryDirectory() as tmp:
+                with RayExecutor(2) as ex:  # there the quick way (its Ray stopped after)
+                    agent = Agent(problem, config, seed=0, executor=ex)
+                    agent.run(g)
+                    ckpt = agent.save(Path(tmp) / "at.pt")
+                problem.executor = InProcess()
+                times, steps = _timed_generation(problem, ckpt, warm, repeats)
+            say(
+                f"{name}, generation {g + 1} of seed 0's run: 1 worker {times[1]:.1f} s, "
+                f"2 workers {times[2]:.1f} s, speed-up {times[1] / times[2]:.2f}x ({steps} "
+                f"env steps; best of {repeats})"
+            )
 
 
 def threads(generations: int) -> None:
     say("## 3. Threads, Acrobot-v1, population 200, 5 scenarios (seconds per generation)")
     one = Agent(*_acrobot(threads=1), seed=0)
     two = Agent(*_acrobot(threads=2), seed=0)
-    t1, t2 = _paired(one, two, generations)
+    t1, t2 = _alternate([one, two], generations)
     say(
         f"1 thread {t1:.3f} s, 2 threads {t2:.3f} s, speed-up {t1 / t2:.2f}x (medians over "
         f"{generations} generations, stepped alternately)"
@@ -276,11 +311,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--parts", nargs="*", type=int, default=[1, 2, 3, 4, 5, 6])
     parser.add_argument("--generations", type=int, default=5)
     parser.add_argument("--box2d", nargs="+", default=["lunar_lander", "bipedal_walker"])
+    parser.add_argument(
+        "--later",
+        nargs="*",
+        default=["lunar_lander=30", "bipedal_walker=10"],
+        help="part 2 also times generation G + 1 of seed 0's default run: NAME=G (none: "
+        "the first generation only)",
+    )
     args = parser.parse_args(argv)
     say(f"# Scale-out figures ({time.strftime('%Y-%m-%d')}, {os.cpu_count()} CPUs)")
     parts = {
         1: lambda: ray_overhead(args.generations),
-        2: lambda: workers(args.box2d),
+        2: lambda: workers(args.box2d, {k: int(v) for k, v in (a.split("=") for a in args.later)}),
         3: lambda: threads(args.generations),
         4: kernel_cache,
         5: quick_start,
