@@ -319,10 +319,16 @@ def main(argv: list[str] | None = None) -> None:
         "the first generation only)",
     )
     args = parser.parse_args(argv)
+    later: dict[str, int] = {}
+    for item in args.later:
+        name, _, count = item.partition("=")
+        if not count.isdigit() or int(count) < 1:
+            parser.error(f"--later takes NAME=G with G a generation count >= 1, got {item!r}")
+        later[name] = int(count)
     say(f"# Scale-out figures ({time.strftime('%Y-%m-%d')}, {os.cpu_count()} CPUs)")
     parts = {
         1: lambda: ray_overhead(args.generations),
-        2: lambda: workers(args.box2d, {k: int(v) for k, v in (a.split("=") for a in args.later)}),
+        2: lambda: workers(args.box2d, later),
         3: lambda: threads(args.generations),
         4: kernel_cache,
         5: quick_start,

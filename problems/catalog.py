@@ -144,9 +144,9 @@ _BUDGET_OVERRIDES: dict[str, dict[str, Any]] = {
     # seed 2 played 8.7 M steps in 788 s on a quiet machine (90 us a step,
     # problems.bipedal_walker's step), so 25 M take about 40 minutes, with room for walkers
     # that walk (costlier steps) and bigger networks late in the run. Seeds 0-2 took
-    # 2 259, 2 159 and 2 077 s. (100 genomes and 30
-    # generations, the default before, were sized on a loaded machine's timings: 3 121 s
-    # there, 716 s on a quiet one for the same run.)
+    # 2 259, 2 159 and 2 077 s. (100 genomes and 30 generations, the default before, were
+    # sized on a loaded machine's timings: 3 121 s there, 716 s on a quiet one for the
+    # same run.)
     "bipedal_walker": {"env_step_budget": 25_000_000},
     # A budget of env steps (validation's included), Eq. 7's schedule re-planned to fit it,
     # sized to issue #12's 20 minutes on 2 cores with 2 Ray workers, not tuned: seed 1's

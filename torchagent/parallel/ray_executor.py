@@ -262,8 +262,8 @@ class RayExecutor:
             return Rollout(np.zeros(0), np.zeros(0, dtype=np.int64))
         seed_list = [int(s) for s in seeds]
         chunks = split(n, e, len(self._actors) * self.chunks_per_worker)
-        every_genome = chunks[0][0] == list(range(n))
-        packed_all = pack(genomes) if every_genome else None  # the same for every chunk
+        # Dealt seeds: every chunk holds every genome, packed once.
+        whole = pack(genomes) if len(chunks[0][0]) == n else None
         results: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(chunks)
         free = list(range(len(self._actors)))
         pending: dict[Any, tuple[int, int]] = {}
@@ -273,9 +273,7 @@ class RayExecutor:
                 while free and todo < len(chunks):
                     w = free.pop(0)
                     rows, cols = chunks[todo]
-                    packed = (
-                        packed_all if packed_all is not None else pack([genomes[j] for j in rows])
-                    )
+                    packed = whole if whole is not None else pack([genomes[j] for j in rows])
                     ref = self._actors[w].play.remote(packed, [seed_list[j] for j in cols])
                     pending[ref] = (todo, w)
                     todo += 1
@@ -316,7 +314,7 @@ def _describe(chunks: list[tuple[list[int], list[int]]], i: int, n: int, seeds: 
     """Chunk ``i`` of :func:`~torchagent.parallel.executor.split`'s, in words."""
     rows, cols = chunks[i]
     chosen = [seeds[j] for j in cols]
-    if len(rows) == n and len(chunks) > 1 and len(cols) < len(seeds):  # the seeds were dealt
+    if len(cols) < len(seeds):  # the seeds were dealt (every chunk has every genome)
         return f"all {n} genomes; seeds {chosen}, every {len(chunks)}th of {seeds}"
     k = len(chunks)
     return (
