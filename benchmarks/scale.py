@@ -100,7 +100,8 @@ def ray_overhead(generations: int) -> None:
     say(
         f"in process {t_plain:.3f} s; 1 Ray worker {t_ray:.3f} s; overhead "
         f"{100 * (t_ray / t_plain - 1):+.1f} % (medians over {generations} generations, "
-        "stepped alternately)"
+        f"stepped alternately; {ex.calls_sent} calls sent to the worker, {ex.calls_here} "
+        f"played in the driver as predicted under {1e3 * ex.local_below:.0f} ms of work)"
     )
 
 
@@ -270,7 +271,7 @@ def cost_model() -> None:
     short.max_steps = 1  # a one-step episode: the chunk costs its round trip
     one = Agent(short, AgentConfig(population_size=10), seed=0).ask()[:1]
     reps = 20
-    with RayExecutor(1, chunks_per_worker=1) as ex:
+    with RayExecutor(1, chunks_per_worker=1, local_below=0.0) as ex:  # every call sent
         ex.play(short, one, [1])
         start = time.perf_counter()
         for _ in range(reps):

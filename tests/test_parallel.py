@@ -219,6 +219,9 @@ def test_bad_executor_settings_are_refused() -> None:
         RayExecutor(2, chunks_per_worker=0)
     with pytest.raises(ValueError, match="address must be a Ray address"):
         RayExecutor(address=" ")
+    for bad in (-0.1, math.nan, True, "0.01"):
+        with pytest.raises(ValueError, match="local_below must be a number of seconds >= 0"):
+            RayExecutor(2, local_below=bad)  # type: ignore[arg-type]
 
 
 def test_cli_refuses_bad_worker_counts(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
@@ -399,6 +402,25 @@ def test_an_executor_uses_a_ray_the_user_started_and_leaves_it_running(cluster: 
         np.testing.assert_array_equal(got.steps, whole.steps)
 
 
+def test_a_call_too_small_to_send_is_played_here_with_the_same_numbers(cluster: str) -> None:
+    problem = registry.get("cartpole").build({})
+    genomes = _population("cartpole", 1)
+    big, small = (genomes, [4, 5, 6]), (genomes[:2], [7])
+    with RayExecutor(address=cluster, local_below=0.0) as sending:
+        sent = [sending.play(problem, *call) for call in (big, small, big)]
+        assert (sending.calls_sent, sending.calls_here) == (3, 0)
+    # A problem's first call has no cost to predict from, so it is sent; then every call
+    # here is predicted far under a minute and played in this process.
+    with RayExecutor(address=cluster, local_below=60.0) as keeping:
+        kept = [keeping.play(problem, *call) for call in (big, small, big)]
+        assert (keeping.calls_sent, keeping.calls_here) == (1, 2)
+    for one, other, (g, seeds) in zip(sent, kept, (big, small, big), strict=True):
+        here = problem.play_chunk(g, seeds)
+        for out in (one, other):
+            np.testing.assert_array_equal(out.returns, here.returns)
+            np.testing.assert_array_equal(out.steps, here.steps)
+
+
 class _KillOnce(EpisodicProblem):
     """Acrobot, whose worker kills its own process (SIGKILL) in the middle of the first
     chunk it plays after ``marker`` is armed; the marker records that it did."""
@@ -453,7 +475,8 @@ def test_a_worker_killed_mid_generation_is_replaced_and_the_run_unchanged(
     plain = _acrobot_run(_subclassed(EpisodicProblem), None, 3)
     armed, marker = tmp_path / "armed", tmp_path / "killed"
     problem = _subclassed(_KillOnce, armed=armed, marker=marker)
-    with RayExecutor(address=cluster) as executor:
+    # Every call to the workers (a small one would be played here, in pytest's process).
+    with RayExecutor(address=cluster, local_below=0.0) as executor:
         agent = _acrobot_run(problem, executor, 1)
         pids = set(executor.worker_pids())
         armed.touch()  # the next chunk kills its worker

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -53,12 +54,14 @@ class _Worker:
             problem.threads = 1  # one actor per CPU: the actor's own loops stay serial
         self.problem = problem
 
-    def play(self, packed: PackedGenomes, seeds: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    def play(self, packed: PackedGenomes, seeds: list[int]) -> tuple[np.ndarray, np.ndarray, float]:
+        """The chunk's returns and steps, and the seconds the worker spent on it."""
+        began = time.perf_counter()
         # A problem that builds its networks from the packed arrays skips making genome
         # objects (an Acrobot chunk of 200: about 15 ms of the worker's round trip).
         plays_packed = getattr(self.problem, "plays_packed", False)
         out = self.problem.play_chunk(packed if plays_packed else unpack(packed), seeds)
-        return out.returns, out.steps
+        return out.returns, out.steps, time.perf_counter() - began
 
     def pid(self) -> int:
         return os.getpid()
@@ -117,6 +120,14 @@ class RayExecutor:
             length); each chunk costs a round trip.
         max_restarts: how often Ray restarts a worker whose process died, and how often it
             runs a call again on the restarted worker.
+        local_below: a call whose work is predicted to take less than this many seconds
+            of one core is played in this process instead. A round trip to a worker costs
+            3 to 6 ms beyond the work on a quiet machine (``benchmarks/scale.py``), so a
+            call of under about 10 ms of work is done no sooner by two workers than by the
+            driver alone (Acrobot's second stage, 8 genomes on 5 scenarios, about 5 ms).
+            The prediction is the problem's last call's seconds a (genome, seed) row
+            times the call's rows; a problem's first call is always sent. The results are
+            the same numbers wherever a call is played. 0 sends every call.
         object_store_memory: bytes of Ray's object store for a local instance (None: Ray's
             default; the chunks are small).
 
@@ -132,6 +143,7 @@ class RayExecutor:
         chunks_per_worker: int = 1,
         max_restarts: int = 3,
         object_store_memory: int | None = None,
+        local_below: float = 0.01,
     ) -> None:
         _check_count("workers", workers, optional=True)
         _check_count("chunks_per_worker", chunks_per_worker, optional=False)
@@ -141,8 +153,20 @@ class RayExecutor:
             raise ValueError(
                 f"address must be a Ray address such as 127.0.0.1:6379, got {address!r}"
             )
+        if (
+            isinstance(local_below, bool)
+            or not isinstance(local_below, (int, float))
+            or not local_below >= 0
+        ):
+            raise ValueError(f"local_below must be a number of seconds >= 0, got {local_below!r}")
         self.workers = workers
         self.address = address
+        self.local_below = float(local_below)
+        self.calls_here = 0
+        """Calls played in this process (``local_below``)."""
+        self.calls_sent = 0
+        """Calls played on the workers."""
+        self._row_seconds: float | None = None
         self.chunks_per_worker = chunks_per_worker
         self.max_restarts = max_restarts
         self.object_store_memory = object_store_memory
@@ -218,6 +242,7 @@ class RayExecutor:
         # restarts, with no object-store reference to keep alive.
         self._actors = [actor.remote(problem) for _ in range(self.workers)]
         self._problem = problem
+        self._row_seconds = None
 
     def worker_pids(self) -> list[int]:
         """The process ids of the workers (for monitoring, and for the fault tests)."""
@@ -261,10 +286,17 @@ class RayExecutor:
         if n == 0:
             return Rollout(np.zeros(0), np.zeros(0, dtype=np.int64))
         seed_list = [int(s) for s in seeds]
+        cells = n * e
+        if self._row_seconds is not None and cells * self._row_seconds < self.local_below:
+            began = time.perf_counter()
+            out = problem.play_chunk(genomes, seed_list)
+            self._row_seconds = (time.perf_counter() - began) / cells
+            self.calls_here += 1
+            return out
         chunks = split(n, e, len(self._actors) * self.chunks_per_worker)
         # Dealt seeds: every chunk holds every genome, packed once.
         whole = pack(genomes) if len(chunks[0][0]) == n else None
-        results: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(chunks)
+        results: list[tuple[np.ndarray, np.ndarray, float] | None] = [None] * len(chunks)
         free = list(range(len(self._actors)))
         pending: dict[Any, tuple[int, int]] = {}
         todo = 0
@@ -295,9 +327,10 @@ class RayExecutor:
                 ray.cancel(ref)
         returns: np.ndarray = np.empty((n, e))
         steps: np.ndarray = np.empty((n, e), dtype=np.int64)
+        worked = 0.0
         for (rows, cols), result in zip(chunks, results, strict=True):
             assert result is not None
-            r, st = result
+            r, st, seconds = result
             if r.shape != (len(rows) * len(cols),) or st.shape != r.shape:
                 raise WorkerError(
                     f"problem {getattr(problem, 'name', problem)!r}: a worker returned "
@@ -306,6 +339,9 @@ class RayExecutor:
             at = np.ix_(rows, cols)
             returns[at] = r.reshape(len(rows), len(cols))
             steps[at] = st.reshape(len(rows), len(cols))
+            worked += seconds
+        self._row_seconds = worked / cells
+        self.calls_sent += 1
         returns, steps = returns.reshape(-1), steps.reshape(-1)
         return Rollout(returns, steps)
 
