@@ -330,24 +330,29 @@ class GymVectorEnv:
         a = check_actions(actions, self.action_space, self.num_envs, self.env_id)
         live = ~(self._terminated | self._truncated)
         reward = np.zeros(self.num_envs, dtype=np.float64)
-        if live.all() or (self.asynchronous and live.any()):
-            obs, rew, term, trunc, _ = self._vec.step(a)
-            idx = np.flatnonzero(live)
-            self._obs[idx] = np.asarray(obs)[idx]
-            reward[idx] = np.asarray(rew, dtype=np.float64)[idx]
-            self._terminated[idx] = np.asarray(term)[idx]
-            self._truncated[idx] = np.asarray(trunc)[idx]
-        elif live.any():
-            # SyncVectorEnv.step would assert on the ended copies: step the live ones alone.
-            # Its own bookkeeping stays consistent because it is used again only once every
-            # ended copy has been reset, which clears its flags.
+        if self.asynchronous:
+            if live.any():
+                obs, rew, term, trunc, _ = self._vec.step(a)
+                idx = np.flatnonzero(live)
+                self._obs[idx] = np.asarray(obs)[idx]
+                reward[idx] = np.asarray(rew, dtype=np.float64)[idx]
+                self._terminated[idx] = np.asarray(term)[idx]
+                self._truncated[idx] = np.asarray(trunc)[idx]
+        else:
+            # The live copies stepped here, one after another, as SyncVectorEnv.step would
+            # (which asserts on ended copies, and concatenates and deep-copies the
+            # observations each step: about 2.5 us a copy and 15 us a call, measured on
+            # LunarLander). Its own bookkeeping stays consistent because it is used again
+            # only to reset, which clears its flags.
             assert isinstance(self._vec, SyncVectorEnv)
-            for i in np.flatnonzero(live):
-                o, r, te, tr, _ = self._vec.envs[i].step(a[i])
-                self._obs[i] = o
-                reward[i] = float(r)
-                self._terminated[i] = bool(te)
-                self._truncated[i] = bool(tr)
+            envs = self._vec.envs
+            obs_rows, flags_te, flags_tr = self._obs, self._terminated, self._truncated
+            for i in np.flatnonzero(live).tolist():
+                o, r, te, tr, _ = envs[i].step(a[i])
+                obs_rows[i] = o
+                reward[i] = r
+                flags_te[i] = te
+                flags_tr[i] = tr
         return self._obs.copy(), reward, self._terminated.copy(), self._truncated.copy()
 
 

@@ -38,6 +38,7 @@ from torchagent.genome import EdgeGene, Genome  # noqa: E402
 from torchagent.parallel import (  # noqa: E402
     InProcess,
     RayExecutor,
+    WorkerError,
     chunk_indices,
     pack,
     split,
@@ -487,6 +488,25 @@ def test_a_worker_killed_mid_generation_is_replaced_and_the_run_unchanged(
     assert agent.state.champion == plain.state.champion
     assert agent.state.genomes == plain.state.genomes
     assert [g.fitness for g in agent.state.genomes] == [g.fitness for g in plain.state.genomes]
+
+
+def test_an_error_in_a_call_played_here_names_the_problem_too(
+    tmp_path: Path, cluster: str, by_value: None
+) -> None:
+    armed = tmp_path / "armed"
+    problem = _subclassed(_Raises, armed=armed)
+    genomes = _population("acrobot", 1)
+    with RayExecutor(address=cluster, local_below=60.0) as executor:
+        executor.play(problem, genomes, [1, 2])  # sent: nothing to predict from yet
+        armed.touch()
+        with pytest.raises(
+            WorkerError,
+            match=r"problem 'Acrobot-v1': a call of 3 genomes x 1 "
+            r"seeds \[9\], played in this process .*FloatingPointError: the "
+            r"simulator blew up",
+        ):
+            executor.play(problem, genomes[:3], [9])
+        assert (executor.calls_sent, executor.calls_here) == (1, 0)
 
 
 def test_an_error_in_a_worker_names_the_problem_and_keeps_the_checkpoint(

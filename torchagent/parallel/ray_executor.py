@@ -43,7 +43,8 @@ __all__ = ["RayExecutor", "WorkerError"]
 
 
 class WorkerError(RuntimeError):
-    """A chunk failed in a worker: the problem raised, or the worker died for good."""
+    """A chunk failed in a worker (the problem raised, or the worker died for good), or a
+    call too small to send (``local_below``) failed in the driver."""
 
 
 class _Worker:
@@ -289,7 +290,14 @@ class RayExecutor:
         cells = n * e
         if self._row_seconds is not None and cells * self._row_seconds < self.local_below:
             began = time.perf_counter()
-            out = problem.play_chunk(genomes, seed_list)
+            try:
+                out = problem.play_chunk(genomes, seed_list)
+            except Exception as err:
+                raise WorkerError(
+                    f"problem {getattr(problem, 'name', problem)!r}: a call of {n} genomes x "
+                    f"{e} seeds {seed_list}, played in this process (predicted under "
+                    f"local_below={self.local_below} s), failed: {type(err).__name__}: {err}"
+                ) from err
             self._row_seconds = (time.perf_counter() - began) / cells
             self.calls_here += 1
             return out
