@@ -291,7 +291,7 @@ def cost_model() -> None:
     say(
         "model: one evaluation round of G genomes, each one episode of L steps, on W "
         "workers with c = 1 chunk each: T(W) = G L s / W + c r, with s the per-step cost "
-        "and r the per-chunk round trip measured above (the driver's packing, about 25 us "
+        "and r the per-chunk round trip measured above (the driver's packing, about 13 us "
         "a genome, and Box2D's spread of episode lengths left out)"
     )
     say("")
