@@ -341,9 +341,9 @@ class GymVectorEnv:
         else:
             # The live copies stepped here, one after another, as SyncVectorEnv.step would
             # (which asserts on ended copies, and concatenates and deep-copies the
-            # observations each step: about 2.5 us a copy and 15 us a call, measured on
-            # LunarLander). Its own bookkeeping stays consistent because it is used again
-            # only to reset, which clears its flags.
+            # observations each step: 4 LunarLander genomes of 1 000 steps took 215 ms
+            # through it, 175 to 181 ms this way). Its own bookkeeping stays consistent
+            # because it is used again only to reset, which clears its flags.
             assert isinstance(self._vec, SyncVectorEnv)
             envs = self._vec.envs
             obs_rows, flags_te, flags_tr = self._obs, self._terminated, self._truncated

@@ -299,7 +299,7 @@ class RayExecutor:
                 out = problem.play_chunk(genomes, seed_list)
             except Exception as err:
                 raise WorkerError(
-                    f"problem {getattr(problem, 'name', problem)!r}: a call of {n} genomes x "
+                    f"problem {_name(problem)!r}: a call of {n} genomes x "
                     f"{e} seeds {seed_list}, played in this process (predicted under "
                     f"local_below={self.local_below} s), failed: {type(err).__name__}: {err}"
                 ) from err
@@ -324,7 +324,7 @@ class RayExecutor:
                     todo += 1
                 if todo < len(chunks):  # a worker to free for the next chunk: the first done
                     done, _ = ray.wait(list(pending), num_returns=1)
-                else:  # everything sent: collect in order (one call less each, 0.3 ms)
+                else:  # everything sent: collect in order, without a ray.wait a chunk
                     done = [next(iter(pending))]
                 for ref in done:
                     i, w = pending.pop(ref)
@@ -333,7 +333,7 @@ class RayExecutor:
                     except (ray.exceptions.RayTaskError, ray.exceptions.RayActorError) as err:
                         cause = getattr(err, "cause", None) or err
                         raise WorkerError(
-                            f"problem {getattr(problem, 'name', problem)!r}: chunk {i} of "
+                            f"problem {_name(problem)!r}: chunk {i} of "
                             f"{len(chunks)} ({_describe(chunks, i, n, seed_list)}) failed in "
                             f"a Ray worker: {type(cause).__name__}: {cause}"
                         ) from err
@@ -349,7 +349,7 @@ class RayExecutor:
             r, st, seconds = result
             if r.shape != (len(rows) * len(cols),) or st.shape != r.shape:
                 raise WorkerError(
-                    f"problem {getattr(problem, 'name', problem)!r}: a worker returned "
+                    f"problem {_name(problem)!r}: a worker returned "
                     f"{r.shape[0]} rows for {len(rows)} genomes x {len(cols)} seeds"
                 )
             at = np.ix_(rows, cols)
@@ -360,6 +360,10 @@ class RayExecutor:
         self.calls_sent += 1
         returns, steps = returns.reshape(-1), steps.reshape(-1)
         return Rollout(returns, steps)
+
+
+def _name(problem: Playable) -> str:
+    return str(getattr(problem, "name", problem))
 
 
 def _describe(chunks: list[tuple[list[int], list[int]]], i: int, n: int, seeds: list[int]) -> str:
