@@ -121,13 +121,16 @@ seconds, where this shared machine's noise is tens of percent; BipedalWalker's i
 
 def _timed_generation(
     problem: EpisodicProblem, start: Path | AgentConfig, warm: list[Genome], repeats: int
-) -> tuple[dict[int, float], int]:
+) -> tuple[dict[int, float], int, str]:
     """The best of ``repeats`` timings of one whole generation (both stages and the
     validation) on 1 and on 2 workers, from the same state each time: a checkpoint, or a
-    config for a new run of seed 0. The resulting populations are asserted equal."""
+    config for a new run of seed 0. The resulting populations are asserted equal. Also
+    returns, in words, the rows a 2-worker generation played ahead of their round
+    (:func:`~torchagent.evaluation.episodic.rounds_ahead`)."""
     times: dict[int, float] = {}
     after: dict[int, list[float | None]] = {}
     steps = 0
+    ahead = (problem.rows_ahead, problem.rows_ahead_unused)
     for n in (1, 2):
         with RayExecutor(n) as ex:
             for r in range(repeats):
@@ -145,7 +148,10 @@ def _timed_generation(
                 steps = agent.state.all_env_steps - before
         problem.executor = InProcess()
     assert after[1] == after[2], f"{problem.name}: 2 workers gave other fitnesses than 1"
-    return times, steps
+    # Only the 2-worker generations play ahead (1 lane plays round by round).
+    played = (problem.rows_ahead - ahead[0]) // repeats
+    unused = (problem.rows_ahead_unused - ahead[1]) // repeats
+    return times, steps, f"{played} rows played ahead of their round, {unused} of them unused"
 
 
 def workers(names: list[str], later: dict[str, int]) -> None:
@@ -153,11 +159,12 @@ def workers(names: list[str], later: dict[str, int]) -> None:
     for name in names:
         problem, config, warm = _box2d_state(name)
         repeats = REPEATS.get(name, 1)
-        times, steps = _timed_generation(problem, config, warm, repeats)
+        times, steps, ahead = _timed_generation(problem, config, warm, repeats)
         say(
             f"{name}, the first generation: 1 worker {times[1]:.1f} s, 2 workers "
             f"{times[2]:.1f} s, speed-up {times[1] / times[2]:.2f}x ({steps} env steps, "
-            f"{steps / times[1]:.0f} steps/s on 1 worker; best of {repeats})"
+            f"{steps / times[1]:.0f} steps/s on 1 worker; best of {repeats}; on 2 workers "
+            f"{ahead} a generation)"
         )
         if later.get(name):
             g = later[name]
@@ -167,11 +174,11 @@ def workers(names: list[str], later: dict[str, int]) -> None:
                     agent.run(g)
                     ckpt = agent.save(Path(tmp) / "at.pt")
                 problem.executor = InProcess()
-                times, steps = _timed_generation(problem, ckpt, warm, repeats)
+                times, steps, ahead = _timed_generation(problem, ckpt, warm, repeats)
             say(
                 f"{name}, generation {g + 1} of seed 0's run: 1 worker {times[1]:.1f} s, "
                 f"2 workers {times[2]:.1f} s, speed-up {times[1] / times[2]:.2f}x ({steps} "
-                f"env steps; best of {repeats})"
+                f"env steps; best of {repeats}; on 2 workers {ahead} a generation)"
             )
 
 

@@ -16,6 +16,7 @@ from gymnasium import spaces
 from problems import classic_control
 from problems.control import make_problem
 from torchagent.evaluation import (
+    AHEAD_ROWS,
     ActionMap,
     EpisodicProblem,
     ObservationScaler,
@@ -23,11 +24,13 @@ from torchagent.evaluation import (
     passes,
     progressive_fitness,
     rollout,
+    rounds_ahead,
 )
 from torchagent.genome import Genome
 from torchagent.initialization import initial_population
 from torchagent.innovation import InnovationRegistry
 from torchagent.nn.population import PopulationNet
+from torchagent.parallel import InProcess
 from torchagent.reference import ReferenceNetwork
 
 
@@ -206,12 +209,13 @@ class Scripted(EpisodicProblem):
         )  # type: ignore[arg-type,return-value]
         self.table = table
         self.names: dict[int, str] = {}
+        self.calls: list[tuple[int, int]] = []  # (genomes, seeds) of each play
 
     def _play(self, genomes: Sequence[Genome], seeds: Sequence[int]) -> Rollout:
-        assert len(seeds) == 1  # progressive: one scenario per batch
-        j = self.seeds.index(seeds[0])
-        out = np.array([self.table[self.names[id(g)]][j] for g in genomes])
-        return Rollout(out, np.ones(len(genomes), dtype=np.int64))
+        self.calls.append((len(genomes), len(seeds)))
+        cols = [self.seeds.index(s) for s in seeds]
+        out = np.array([self.table[self.names[id(g)]][j] for g in genomes for j in cols])
+        return Rollout(out, np.ones(out.size, dtype=np.int64))
 
     def run(self, names: list[str], state: dict) -> list[float]:
         genomes = population(len(names), 1, 2, seed=len(state))
@@ -251,6 +255,69 @@ def test_eq13_by_hand_negative_rewards() -> None:
     # Against g0's rewards: bars -12 and -3.6; h0 passes s1 (-4) and plays s2.
     assert problem.run(["h0"], state) == pytest.approx([-3.85])
     assert state["best_rewards"] == [-4, -3.7]
+
+
+class Lanes(InProcess):
+    """In process, but reporting ``n`` lanes (as ``n`` Ray workers do)."""
+
+    def __init__(self, n: int) -> None:
+        self.lanes = n
+
+
+def test_rounds_ahead_fills_the_lanes_up_to_ahead_rows_each() -> None:
+    assert AHEAD_ROWS == 4
+    assert [rounds_ahead(n, 1, 5) for n in (1, 2, 8)] == [1, 1, 1]  # in process: never
+    # 2 lanes hold 8 rows: 1 genome plays every round left, 3 or 4 genomes two, 5 one.
+    assert [rounds_ahead(n, 2, 4) for n in (1, 2, 3, 4, 5, 200)] == [4, 4, 2, 2, 1, 1]
+    assert rounds_ahead(1, 2, 1) == 1 and rounds_ahead(30, 64, 9) == 8
+
+
+def test_rounds_played_ahead_give_the_same_evaluation_as_round_by_round() -> None:
+    table = {
+        "g0": [10, 9, 8, 7], "g1": [9, 20, 5, 30], "g2": [-5, 0, 0, 0],
+        "h0": [8, 15, 0, 0], "h1": [7, 0, 0, 0], "k0": [12, 25, 6, 0],
+    }  # fmt: skip
+    runs = []
+    for lanes in (1, 2, 3):
+        problem, state = Scripted(table, 4), {}
+        problem.executor = Lanes(lanes)
+        evals = [problem.run(names, state) for names in (["g0", "g1", "g2"], ["h0", "h1", "k0"])]
+        runs.append((evals, state["best_rewards"], problem))
+    one, two, three = runs
+    assert one[2].calls == [(3, 1), (2, 1), (1, 1), (1, 1), (3, 1), (2, 1), (1, 1), (1, 1)]
+    assert one[2].rows_ahead == one[2].rows_ahead_unused == 0
+    # 2 lanes: 3 genomes play s1 and s2 at once (g2 stops at s1: its s2 row is not used),
+    # then g1 alone its last two; the same for h0, h1, k0 (h1 stops at s1, h0 at s2).
+    assert two[2].calls == [(3, 2), (1, 2), (3, 2), (1, 2)]
+    assert (two[2].rows_ahead, two[2].rows_ahead_unused) == (3 + 1 + 3 + 1, 1 + 1)
+    assert three[2].calls == [(3, 4), (3, 4)]  # 12 rows hold every round
+    for other in (two, three):
+        assert other[0] == one[0] and other[1] == one[1]
+    assert one[0][0] == pytest.approx([(10 + 9) / 4, (9 + 20 + 5 + 30) / 4, -5.0])
+
+
+def test_an_agent_with_many_lanes_evolves_exactly_as_in_process() -> None:
+    from torchagent import registry
+    from torchagent.config import AgentConfig
+    from torchagent.evolution import Agent
+
+    spec = registry.get("acrobot")
+    config = AgentConfig.from_dict({**spec.config, "population_size": 30})
+    agents = []
+    for executor in (InProcess(), Lanes(2), Lanes(8)):
+        problem = spec.build({"scenarios": 5, "progressive": True, "validation_starts": 5})
+        agent = Agent(problem, config, seed=4, executor=executor)
+        agent.run(4)
+        agents.append((agent, problem))
+    (base, base_problem), *others = agents
+    assert base_problem.rows_ahead == 0
+    fitness = [g.fitness for g in base.state.genomes]
+    for agent, problem in others:
+        assert problem.rows_ahead > problem.rows_ahead_unused > 0  # it played ahead
+        assert [g.fitness for g in agent.state.genomes] == fitness
+        assert agent.state.all_env_steps == base.state.all_env_steps
+        assert agent.state.champion == base.state.champion
+        assert agent.state.run_champion == base.state.run_champion
 
 
 def test_passes_is_the_paper_threshold() -> None:

@@ -11,12 +11,19 @@ The batched environment is anything with the :class:`~torchagent.problem.Batched
 interface; this package knows no particular task.
 """
 
-from torchagent.evaluation.episodic import BOX2D_ENTRY_POINT, EpisodicProblem, is_box2d
+from torchagent.evaluation.episodic import (
+    AHEAD_ROWS,
+    BOX2D_ENTRY_POINT,
+    EpisodicProblem,
+    is_box2d,
+    rounds_ahead,
+)
 from torchagent.evaluation.progressive import passes, progressive_fitness
 from torchagent.evaluation.rollout import Rollout, rollout
 from torchagent.evaluation.spaces import ActionMap, ObservationScaler
 
 __all__ = [
+    "AHEAD_ROWS",
     "BOX2D_ENTRY_POINT",
     "ActionMap",
     "EpisodicProblem",
@@ -26,4 +33,5 @@ __all__ = [
     "is_box2d",
     "progressive_fitness",
     "rollout",
+    "rounds_ahead",
 ]

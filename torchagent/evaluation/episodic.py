@@ -39,6 +39,28 @@ def is_box2d(entry_point: object) -> bool:
     return isinstance(entry_point, str) and entry_point.startswith(BOX2D_ENTRY_POINT)
 
 
+AHEAD_ROWS = 4
+"""The rows a lane may take for :func:`rounds_ahead` (see there)."""
+
+
+def rounds_ahead(genomes: int, lanes: int, rounds_left: int) -> int:
+    """How many progressive rounds a call plays at once: 1, unless the genomes still in are
+    too few to give each of an executor's ``lanes`` (its workers)
+    :data:`AHEAD_ROWS` rows; then the next rounds too, up to that many rows a lane.
+
+    A later round's rows count only for the genomes that reach it (the others' are thrown
+    away), so the fitnesses, episode and step counts are those of playing round by round,
+    on any number of lanes. What it buys: a round of a few genomes lasts as long as its
+    longest episode (LunarLander's hovering landers play 1 000 steps, BipedalWalker's best
+    walker 1 600) however many workers share it, while rounds played side by side on
+    lanes that would otherwise wait take that time once. In process (1 lane) every round
+    is played on its own.
+    """
+    if lanes <= 1 or genomes < 1:
+        return 1
+    return max(1, min(rounds_left, (AHEAD_ROWS * lanes) // genomes))
+
+
 class EpisodicProblem:
     """A batched episodic task as an AGENT :class:`~torchagent.problem.Problem`, with
     the progressive multi-scenario fitness of Eq. 13.
@@ -232,6 +254,11 @@ class EpisodicProblem:
         self.executor: Executor = InProcess()
         """Where the episodes are played (:mod:`torchagent.parallel`); set by
         ``Agent(..., executor=)``. Not pickled: a copy sent to a worker plays in process."""
+        self.rows_ahead = 0
+        """(genome, scenario) rows played ahead of their round (:func:`rounds_ahead`)."""
+        self.rows_ahead_unused = 0
+        """Those of them whose genome did not reach their round (work spent on lanes that
+        would have waited)."""
 
     @property
     def settings(self) -> dict[str, Any]:
@@ -351,7 +378,8 @@ class EpisodicProblem:
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update({"fused": True, **state})  # pickled before ``fused`` existed
+        # Pickled before ``fused`` or the counters existed: their defaults.
+        self.__dict__.update({"fused": True, "rows_ahead": 0, "rows_ahead_unused": 0, **state})
         self.executor = InProcess()
 
     def episode_returns(self, genome: Genome, seeds: Sequence[int]) -> np.ndarray:
@@ -391,25 +419,44 @@ class EpisodicProblem:
             from tqdm import tqdm
 
             active = np.arange(g)
-            rounds = tqdm(
-                range(self.scenarios),
+            lanes = max(1, int(getattr(self.executor, "lanes", 1)))
+            bar = tqdm(
+                total=self.scenarios,
                 desc="scenarios",
                 unit="round",
                 leave=False,
                 disable=not self.progress,
             )
-            for j in rounds:
-                if active.size == 0:
-                    break
-                out = self.executor.play(self, [genomes[int(i)] for i in active], [seeds[j]])
-                rewards[active, j] = out.returns
-                played[active, j] = True
-                episodes += active.size
-                env_steps += out.env_steps
-                if first or running:
-                    f_star[j] = max(f_star[j], float(out.returns.max()))
-                ratio, negative = self.progress_threshold, self.progress_threshold_negative
-                active = active[passes(out.returns, f_star[j], ratio, negative)]
+            j = 0
+            while j < self.scenarios and active.size:
+                # Few genomes left for many lanes: play the next rounds too, in the same
+                # call (rounds_ahead); a genome's later rows count only if it gets there.
+                ahead = rounds_ahead(active.size, lanes, self.scenarios - j)
+                out = self.executor.play(
+                    self, [genomes[int(i)] for i in active], seeds[j : j + ahead]
+                )
+                block = out.returns.reshape(active.size, ahead)
+                block_steps = out.steps.reshape(active.size, ahead)
+                reached = np.arange(active.size)  # the rows of ``block`` still in
+                for k in range(ahead):
+                    got = block[reached, k]
+                    rewards[active[reached], j + k] = got
+                    played[active[reached], j + k] = True
+                    episodes += reached.size
+                    env_steps += int(block_steps[reached, k].sum())
+                    if first or running:
+                        f_star[j + k] = max(f_star[j + k], float(got.max()))
+                    ratio, negative = self.progress_threshold, self.progress_threshold_negative
+                    reached = reached[passes(got, f_star[j + k], ratio, negative)]
+                    bar.update()
+                    if reached.size == 0:
+                        break
+                used = int(played[active, j : j + ahead].sum())
+                self.rows_ahead += active.size * (ahead - 1)
+                self.rows_ahead_unused += active.size * ahead - used
+                active = active[reached]
+                j += ahead
+            bar.close()
         fitness = progressive_fitness(rewards, played, self.scenarios)
         if running:
             state["best_rewards"] = f_star

@@ -37,7 +37,18 @@ class Playable(Protocol):
 
 class Executor(Protocol):
     """Plays a :class:`Playable`'s genomes, in process or on workers, with the results of
-    one in-process call."""
+    one in-process call.
+
+    ``lanes``: how many chunks it plays at the same time (its workers; 1 in process). A
+    problem may use it to fill lanes that a small call would leave waiting
+    (:func:`~torchagent.evaluation.episodic.rounds_ahead`); an executor without the
+    attribute counts as 1.
+    """
+
+    @property
+    def lanes(self) -> int:
+        """How many chunks it plays at the same time."""
+        ...
 
     def play(self, problem: Playable, genomes: Sequence[Genome], seeds: Sequence[int]) -> Rollout:
         """``problem.play_chunk(genomes, seeds)``'s result, however it was computed."""
@@ -50,6 +61,8 @@ class Executor(Protocol):
 
 class InProcess:
     """The default executor: one call of ``play_chunk`` in this process."""
+
+    lanes = 1
 
     def play(self, problem: Playable, genomes: Sequence[Genome], seeds: Sequence[int]) -> Rollout:
         return problem.play_chunk(genomes, seeds)

@@ -177,6 +177,14 @@ class RayExecutor:
         self._actors: list[Any] = []
         self._problem: Any = None
 
+    @property
+    def lanes(self) -> int:
+        """The workers, which play a call's chunks at the same time (before :meth:`start`
+        with ``workers=None``: this machine's CPUs)."""
+        if self._actors:
+            return len(self._actors)
+        return self.workers or os.cpu_count() or 1
+
     def __repr__(self) -> str:
         where = self.address or "local"
         return f"RayExecutor(workers={self.workers}, address={where!r})"
