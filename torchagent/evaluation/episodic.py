@@ -40,21 +40,27 @@ def is_box2d(entry_point: object) -> bool:
 
 
 AHEAD_ROWS = 4
-"""The rows a lane may take for :func:`rounds_ahead` (see there)."""
+"""The rows a lane (a worker) may take when :func:`rounds_ahead` plays later rounds early."""
 
 
 def rounds_ahead(genomes: int, lanes: int, rounds_left: int) -> int:
-    """How many progressive rounds a call plays at once: 1, unless the genomes still in are
-    too few to give each of an executor's ``lanes`` (its workers)
-    :data:`AHEAD_ROWS` rows; then the next rounds too, up to that many rows a lane.
+    """How many progressive rounds one call plays: 1, unless the genomes still in give
+    the executor's ``lanes`` fewer than :data:`AHEAD_ROWS` rows each; then the next rounds
+    too, up to that many rows a lane (and the rounds left).
 
-    A later round's rows count only for the genomes that reach it (the others' are thrown
-    away), so the fitnesses, episode and step counts are those of playing round by round,
-    on any number of lanes. What it buys: a round of a few genomes lasts as long as its
-    longest episode (LunarLander's hovering landers play 1 000 steps, BipedalWalker's best
-    walker 1 600) however many workers share it, while rounds played side by side on
-    lanes that would otherwise wait take that time once. In process (1 lane) every round
-    is played on its own.
+    A later round's row counts only for a genome that reaches the round (the others' are
+    thrown away, :attr:`EpisodicProblem.rows_ahead_unused`), so the fitnesses and the
+    episode and step counts are those of playing round by round, on any number of lanes.
+    What it buys: a round of a few genomes lasts as long as its longest episode however
+    many workers share it (LunarLander's hovering landers play 1 000 steps), while rounds
+    played side by side take that time once. Measured on 2 workers (benchmarks/README.md):
+    at LunarLander's generation 31 the rounds of at most 8 genomes took 0.37 to 0.41 s
+    instead of 0.46 to 0.58 s (24 rows played ahead, 6 thrown away); at BipedalWalker's
+    generation 11, 0.79 s instead of 0.82 s (one genome of two stopped early, so 3 of the 6
+    rows played ahead were thrown away). A row played ahead costs
+    its steps where a step's cost grows with the rows (BipedalWalker's Box2D), which the
+    cap of :data:`AHEAD_ROWS` rows a lane bounds. In process (1 lane) every round is
+    played on its own.
     """
     if lanes <= 1 or genomes < 1:
         return 1
@@ -97,7 +103,10 @@ class EpisodicProblem:
     ``"running_best"`` (the default until the paper's form has been benchmarked, issue #11)
     F*_j is the best reward any genome has reached on scenario j in the run, this evaluation
     included (stricter). Each scenario of an evaluation (every genome still in) runs as one
-    batch. Full mode (``progressive=False``) plays every scenario, all in one batch.
+    batch; when few genomes are left for an executor of several workers, the next
+    scenarios run in the same batch, each row counted only if its genome gets that far
+    (:func:`rounds_ahead`: the same fitnesses, fewer waits). Full mode
+    (``progressive=False``) plays every scenario, all in one batch.
     Fitness: :func:`progressive_fitness`. With the fresh schedule the references start again
     with each generation's scenarios: its first evaluation (the rescore round) follows the
     first-evaluation rule.
@@ -419,7 +428,6 @@ class EpisodicProblem:
             from tqdm import tqdm
 
             active = np.arange(g)
-            lanes = max(1, int(getattr(self.executor, "lanes", 1)))
             bar = tqdm(
                 total=self.scenarios,
                 desc="scenarios",
@@ -431,6 +439,7 @@ class EpisodicProblem:
             while j < self.scenarios and active.size:
                 # Few genomes left for many lanes: play the next rounds too, in the same
                 # call (rounds_ahead); a genome's later rows count only if it gets there.
+                lanes = max(1, int(getattr(self.executor, "lanes", 1)))  # known once started
                 ahead = rounds_ahead(active.size, lanes, self.scenarios - j)
                 out = self.executor.play(
                     self, [genomes[int(i)] for i in active], seeds[j : j + ahead]
