@@ -55,9 +55,9 @@ def rounds_ahead(genomes: int, lanes: int, rounds_left: int) -> int:
     many workers share it (LunarLander's hovering landers play 1 000 steps), while rounds
     played side by side take that time once. Measured on 2 workers (benchmarks/README.md):
     at LunarLander's generation 31 the rounds of at most 8 genomes took 0.37 to 0.41 s
-    instead of 0.46 to 0.58 s (24 rows played ahead, 6 thrown away); at BipedalWalker's
-    generation 11, 0.79 s instead of 0.82 s (one genome of two stopped early, so 3 of the 6
-    rows played ahead were thrown away). A row played ahead costs
+    instead of 0.46 to 0.58 s (8 rows played ahead a generation, 2 thrown away); at
+    BipedalWalker's generation 11, 0.79 s instead of 0.82 s (one genome of two stopped
+    early, so 3 of the 6 rows played ahead were thrown away). A row played ahead costs
     its steps where a step's cost grows with the rows (BipedalWalker's Box2D), which the
     cap of :data:`AHEAD_ROWS` rows a lane bounds. In process (1 lane) every round is
     played on its own.
