@@ -356,6 +356,9 @@ CARTPOLE += ["--set", "validation_starts=50"]  # validated, on fewer starts than
 
 
 def test_cli_runs_give_the_same_result_whatever_the_workers(tmp_path: Path, cluster: str) -> None:
+    # On 2 workers the progressive rounds of few genomes are also played ahead
+    # (rounds_ahead; 2 lanes play 22 rows ahead in these 3 generations), which must not
+    # change a number either.
     runs = {
         "in process": [],
         "2 workers": ["--workers", "2"],
