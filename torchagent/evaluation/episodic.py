@@ -54,7 +54,7 @@ def rounds_ahead(genomes: int, lanes: int, rounds_left: int) -> int:
     What it buys: a round of a few genomes lasts as long as its longest episode however
     many workers share it (LunarLander's hovering landers play 1 000 steps), while rounds
     played side by side take that time once. Measured on 2 workers (benchmarks/README.md):
-    at LunarLander's generation 31 the rounds of at most 8 genomes took 0.37 to 0.41 s
+    at LunarLander's generation 31 the rounds of at most 8 genomes took 0.38 to 0.41 s
     instead of 0.46 to 0.58 s (8 rows played ahead a generation, 2 thrown away); at
     BipedalWalker's generation 11, 0.79 s against 0.82 s with ``AHEAD_ROWS = 1`` (one
     genome of two stopped early, so 3 of the 6 rows played ahead were thrown away). A row
@@ -435,6 +435,7 @@ class EpisodicProblem:
                 leave=False,
                 disable=not self.progress,
             )
+            ratio, negative = self.progress_threshold, self.progress_threshold_negative
             j = 0
             while j < self.scenarios and active.size:
                 # Few genomes left for many lanes: play the next rounds too, in the same
@@ -447,20 +448,20 @@ class EpisodicProblem:
                 block = out.returns.reshape(active.size, ahead)
                 block_steps = out.steps.reshape(active.size, ahead)
                 reached = np.arange(active.size)  # the rows of ``block`` still in
+                used = 0
                 for k in range(ahead):
                     got = block[reached, k]
                     rewards[active[reached], j + k] = got
                     played[active[reached], j + k] = True
-                    episodes += reached.size
+                    used += reached.size
                     env_steps += int(block_steps[reached, k].sum())
                     if first or running:
                         f_star[j + k] = max(f_star[j + k], float(got.max()))
-                    ratio, negative = self.progress_threshold, self.progress_threshold_negative
                     reached = reached[passes(got, f_star[j + k], ratio, negative)]
                     bar.update()
                     if reached.size == 0:
                         break
-                used = int(played[active, j : j + ahead].sum())
+                episodes += used
                 self.rows_ahead += active.size * (ahead - 1)
                 self.rows_ahead_unused += active.size * ahead - used
                 active = active[reached]
